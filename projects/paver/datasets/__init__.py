@@ -1,0 +1,2 @@
+"""PAVER datasets and data transforms."""
+from . import transforms  # noqa: F401

@@ -1,0 +1,1 @@
+"""PAVER evaluation."""

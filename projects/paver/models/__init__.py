@@ -1,0 +1,2 @@
+"""PAVER models: BEV encoder, PAVER head and the pretraining detector."""
+from . import detectors, encoders, heads, layers  # noqa: F401

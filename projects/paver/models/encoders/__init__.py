@@ -1,0 +1,1 @@
+"""PAVER models encoders."""
