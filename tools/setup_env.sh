@@ -1,0 +1,79 @@
+#!/usr/bin/env bash
+# One command for the whole environment: creates .venv and installs the pinned
+# OpenMMLab stack (CPU build) plus PAVER itself.
+#
+#   bash tools/setup_env.sh            # idempotent: seconds when .venv is ready
+#   PAVER_VENV=/path/to/venv bash tools/setup_env.sh
+#
+# The first run compiles mmcv 2.1.0 with its C++ ops from the PyPI sdist (PyPI
+# has no mmcv 2.x wheel): about 25 minutes on 2 cores. pip keeps the built wheel
+# in its cache, so a later fresh .venv on the same machine installs in minutes.
+#
+# GPU machines: install a CUDA build of torch 2.x first (pip install torch with
+# the CUDA index of your choice), then run this script with FORCE_CUDA=1 so that
+# mmcv's ops are compiled for CUDA as well; or install OpenMMLab's prebuilt
+# mmcv 2.1.0 wheel matching your torch/CUDA pair (`mim install mmcv==2.1.0`)
+# before running it: an importable mmcv.ops is kept as it is.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${PAVER_VENV:-$ROOT/.venv}"
+PYTHON="${PYTHON:-python3}"
+PIP_FLAGS=(--disable-pip-version-check --no-input)
+CONSTRAINTS="$ROOT/requirements/constraints.txt"
+STAMP="$VENV/.paver-env-ready"
+NSTEPS=6
+
+step() { printf '\033[1m[setup %s/%s]\033[0m %s\n' "$1" "$NSTEPS" "$2"; }
+stack_hash() { cat "$CONSTRAINTS" "$ROOT/requirements/runtime.txt" "$ROOT/setup.py" | sha256sum | cut -c1-16; }
+imports_ok() {
+  "$VENV/bin/python" -c 'import mmcv.ops, mmdet.models, mmdet3d.models, projects.paver' \
+    >/dev/null 2>&1
+}
+
+if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$(stack_hash)" ]] && imports_ok; then
+  echo "[setup] environment ready: $VENV (delete $STAMP to reinstall)"
+  exit 0
+fi
+
+step 1 "virtual environment $VENV"
+[[ -x "$VENV/bin/python" ]] || "$PYTHON" -m venv "$VENV"
+PIP=("$VENV/bin/python" -m pip "${PIP_FLAGS[@]}")
+"${PIP[@]}" install -q -U pip wheel ninja -c "$CONSTRAINTS" 'setuptools'
+
+step 2 "torch 2.13.0 and mmengine 0.10.7"
+"${PIP[@]}" install -q -c "$CONSTRAINTS" torch mmengine numpy opencv-python
+
+step 3 "mmcv 2.1.0 with its compiled ops"
+if "$VENV/bin/python" -c 'import mmcv.ops' >/dev/null 2>&1; then
+  echo "  mmcv.ops already importable: $("$VENV/bin/python" -c 'import mmcv; print(mmcv.__version__)')"
+else
+  echo "  building from source unless pip's wheel cache holds it (first time: ~25 min on 2 cores)"
+  # The build imports torch and pkg_resources from this venv, hence no build isolation.
+  log="$VENV/mmcv-build.log"
+  MMCV_WITH_OPS=1 MAX_JOBS="${MAX_JOBS:-$(nproc)}" "${PIP[@]}" install -v \
+    --no-build-isolation -c "$CONSTRAINTS" mmcv >"$log" 2>&1 &
+  pid=$!
+  while kill -0 "$pid" 2>/dev/null; do
+    done_files=$(grep -o '\[[0-9]*/[0-9]*\]' "$log" | tail -n 1 || true)
+    printf '\r  compiling C++ ops %-10s (log: %s)' "${done_files:-...}" "$log"
+    sleep 10
+  done
+  if ! wait "$pid"; then
+    echo; echo "mmcv build failed; last lines of $log:" >&2; tail -n 30 "$log" >&2; exit 1
+  fi
+  echo; echo "  mmcv built"
+fi
+
+step 4 "mmdet 3.3.0, mmdet3d 1.4.0 and their runtime dependencies"
+"${PIP[@]}" install -q -c "$CONSTRAINTS" -r "$ROOT/requirements/runtime.txt"
+# --no-deps: their metadata would pull open3d and, through pip's resolver, a newer numpy.
+"${PIP[@]}" install -q --no-deps -c "$CONSTRAINTS" mmdet mmdet3d
+
+step 5 "PAVER (editable)"
+"${PIP[@]}" install -q --no-deps --no-build-isolation -e "$ROOT"
+
+step 6 "import check"
+"$VENV/bin/python" -c 'import mmcv.ops, mmdet.models, mmdet3d.models, projects.paver; import mmcv, mmdet, mmdet3d, torch; print(f"  torch {torch.__version__}, mmcv {mmcv.__version__}, mmdet {mmdet.__version__}, mmdet3d {mmdet3d.__version__}")'
+stack_hash >"$STAMP"
+echo "[setup] environment ready: $VENV"
