@@ -1,0 +1,52 @@
+"""Shared fixtures.
+
+The real nuScenes frame is found through one setting: the environment variable
+``PAVER_NUSCENES_DEMO`` (default ``../shared/data/nuscenes_demo`` from the
+project root). In CI (``CI=true``) a missing frame fails the tests that need
+it; elsewhere they are skipped with the reason.
+"""
+import os
+import os.path as osp
+import pickle
+
+import pytest
+
+PROJECT_ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
+NUSCENES_DEMO_DIR = os.environ.get(
+    'PAVER_NUSCENES_DEMO',
+    osp.join(PROJECT_ROOT, '..', 'shared', 'data', 'nuscenes_demo'))
+NUSCENES_DEMO_INFO = 'n015-2018-07-24-11-22-45+0800.pkl'
+
+
+def _in_ci() -> bool:
+    return os.environ.get('CI', '').lower() in ('1', 'true', 'yes')
+
+
+@pytest.fixture(scope='session')
+def nuscenes_demo_dir() -> str:
+    """Folder of the real nuScenes frame (six images, one sweep, info file)."""
+    info = osp.join(NUSCENES_DEMO_DIR, NUSCENES_DEMO_INFO)
+    if not osp.isfile(info):
+        msg = (f'real nuScenes frame not found: {info} (set PAVER_NUSCENES_DEMO '
+               'to the folder holding it)')
+        if _in_ci():
+            pytest.fail(msg)
+        pytest.skip(msg)
+    return osp.abspath(NUSCENES_DEMO_DIR)
+
+
+@pytest.fixture(scope='session')
+def nuscenes_demo_info(nuscenes_demo_dir: str) -> dict:
+    """The mmdet3d v1.1 info dict of the real frame."""
+    with open(osp.join(nuscenes_demo_dir, NUSCENES_DEMO_INFO), 'rb') as f:
+        return pickle.load(f)
+
+
+@pytest.fixture(scope='session')
+def nuscenes_demo_sweep(nuscenes_demo_dir: str):
+    """The real LIDAR_TOP sweep as a float32 array (34688, 5), LiDAR frame."""
+    import glob
+
+    import numpy as np
+    path, = glob.glob(osp.join(nuscenes_demo_dir, '*LIDAR_TOP*.pcd.bin'))
+    return np.fromfile(path, dtype=np.float32).reshape(-1, 5)
