@@ -18,6 +18,15 @@ NUSCENES_DEMO_DIR = os.environ.get(
 NUSCENES_DEMO_INFO = 'n015-2018-07-24-11-22-45+0800.pkl'
 
 
+@pytest.fixture(scope='session', autouse=True)
+def _mmdet3d_scope():
+    """Resolve config types in mmdet3d's registries, as configs do through
+    ``default_scope='mmdet3d'``."""
+    import projects.paver  # noqa: F401  (registers PAVER's modules)
+    from mmdet3d.utils import register_all_modules
+    register_all_modules(init_default_scope=True)
+
+
 def _in_ci() -> bool:
     return os.environ.get('CI', '').lower() in ('1', 'true', 'yes')
 

@@ -178,7 +178,11 @@ def test_speed_sources(tmp_path, nuscenes_demo_dir, nuscenes_demo_info):
         ann_file=_write(tmp_path, dict(infos=infos, metadata={})), default_speed=3.0)
     got = [(dataset.get_data_info(i)['speed_source'],
             dataset.get_data_info(i)['ego_speed']) for i in range(3)]
-    assert got[0][0] == 'ego_pose' and got[0][1] == pytest.approx(6.0, rel=1e-6)
+    # Speed over the ground: the xy part of 3 m along the (slightly pitched)
+    # ego x axis per 0.5 s.
+    ego_x = np.asarray(nuscenes_demo_info['data_list'][0]['ego2global'])[:2, 0]
+    assert got[0][0] == 'ego_pose'
+    assert got[0][1] == pytest.approx(6.0 * np.linalg.norm(ego_x), rel=1e-9)
     assert got[1] == ('can_bus', pytest.approx(7.25))
     assert got[2] == ('default', 3.0)
     # The raw CAN values survive in VAD's single-frame can_bus.
