@@ -1,0 +1,10 @@
+# PAVER pretraining of VAD-Tiny's BEV encoder on nuScenes trainval: the paper's
+# recipe, 4 GPUs x 4 samples.
+# 28,130 train frames / (4 x 4) per iteration = 1,759 iterations per epoch;
+# 20 epochs = 35,180 iterations (the 500-iteration warmup is 1.4 % of them).
+_base_ = [
+    './_base_/models/paver_vad-tiny.py',
+    './_base_/datasets/nus-paver.py',
+    './_base_/schedules/cosine-20e.py',
+    './_base_/default_runtime.py',
+]
