@@ -1,1 +1,4 @@
 """PAVER models detectors."""
+from .paver_pretrain_detector import PaverPretrainDetector
+
+__all__ = ['PaverPretrainDetector']
