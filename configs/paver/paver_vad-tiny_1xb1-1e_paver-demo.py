@@ -1,0 +1,28 @@
+# The README's main job: VAD-Tiny's encoder and the 10K head, pretrained on
+# the built-in demo scene (tools/create_demo_data.py -> data/paver_demo,
+# converted by tools/create_data.py) for one epoch on CPU.
+# 10 keyframes / 1 sample per iteration = 10 iterations; at VAD-Tiny's real
+# input size (6 x 640 x 384) that is a few minutes on 2 cores.
+_base_ = ['./paver_vad-tiny_4xb4-cosine-20e_nus.py']
+
+data_root = 'data/paver_demo/'
+_demo_loader_ = dict(batch_size=1, num_workers=0, persistent_workers=False)
+train_dataloader = dict(
+    _demo_loader_, dataset=dict(
+        data_root=data_root, ann_file='vad_nuscenes_infos_temporal_train.pkl'))
+val_dataloader = dict(
+    _demo_loader_, dataset=dict(
+        data_root=data_root, ann_file='vad_nuscenes_infos_temporal_val.pkl'))
+test_dataloader = val_dataloader
+
+max_epochs = 1
+train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
+# The recipe's 500-iteration warmup is longer than the demo: warm up over 2.
+param_scheduler = [
+    dict(type='LinearLR', start_factor=1.0 / 3, by_epoch=False, begin=0, end=2),
+    dict(type='CosineAnnealingLR', by_epoch=True, begin=0, end=max_epochs,
+         T_max=max_epochs, eta_min_ratio=1e-3, convert_to_iter_based=True),
+]
+default_hooks = dict(logger=dict(interval=1))
+log_processor = dict(window_size=1)
+randomness = dict(seed=0)

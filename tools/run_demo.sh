@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The README's main job: environment, built-in demo scene, a short PAVER
+# pretraining on CPU, and a picture of the targets.
+#   bash tools/run_demo.sh [train.py options, e.g. --cfg-options train_cfg.max_epochs=2]
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+bash tools/setup_env.sh
+PY="${PAVER_VENV:-$ROOT/.venv}/bin/python"
+DEMO=data/paver_demo
+CONFIG=configs/paver/paver_vad-tiny_1xb1-1e_paver-demo.py
+WORK=work_dirs/paver_demo
+
+echo "[demo 1/4] demo scene -> $DEMO"
+if [[ -f "$DEMO/demo_meta.json" ]]; then
+  echo "  already there (delete $DEMO to render it again)"
+else
+  "$PY" tools/create_demo_data.py --out "$DEMO"
+fi
+echo "[demo 2/4] VAD-format info files (nuscenes-devkit)"
+"$PY" tools/create_data.py --root "$DEMO" --version v1.0-mini --out-dir "$DEMO"
+echo "[demo 3/4] pretraining: $CONFIG"
+"$PY" tools/train.py "$CONFIG" --work-dir "$WORK" "$@"
+echo "[demo 4/4] target picture"
+"$PY" tools/visualize_targets.py --info "$DEMO/vad_nuscenes_infos_temporal_train.pkl" \
+  --data-root "$DEMO" --out-dir "$WORK/targets" --max-samples 1 --camera
+
+ckpt=$(cat "$WORK/last_checkpoint" 2>/dev/null || true)
+log=$(ls -t "$WORK"/*/*.log 2>/dev/null | head -n 1 || true)
+pic=$(ls -t "$WORK"/targets/*.png 2>/dev/null | head -n 1 || true)
+echo
+echo "PAVER demo done."
+echo "  checkpoint: ${ckpt:-none written}"
+echo "  log:        ${log:-none written}"
+echo "  picture:    ${pic:-none written}"
+echo "  export the encoder for VAD: $PY tools/export_encoder.py ${ckpt:-CKPT} --out $WORK/paver_vad-tiny_encoder.pth --target vad-tiny"
