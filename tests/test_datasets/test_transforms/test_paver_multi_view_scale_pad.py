@@ -1,0 +1,53 @@
+"""PaverMultiViewScalePad: sizes, padding and the scaled projection."""
+import numpy as np
+import pytest
+
+from projects.paver.datasets.transforms import PaverMultiViewScalePad
+
+
+def _results(num_views=2, hw=(900, 1600)):
+    rng = np.random.default_rng(0)
+    cam2img = np.array([[1266.4, 0, 816.3], [0, 1266.4, 491.5], [0, 0, 1.0]])
+    lidar2cam = np.eye(4)
+    lidar2cam[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # LiDAR y forward -> cam z
+    lidar2cam[:3, 3] = [0.02, -0.33, -0.43]
+    return dict(
+        img=[rng.integers(1, 255, (*hw, 3), dtype=np.uint8) for _ in range(num_views)],
+        cam2img=[cam2img] * num_views,
+        lidar2cam=[lidar2cam] * num_views)
+
+
+@pytest.mark.parametrize('scale,expected', [(0.4, (384, 640, 360)), (0.8, (736, 1280, 720))])
+def test_vad_sizes(scale, expected):
+    out = PaverMultiViewScalePad(scale=scale, size_divisor=32).transform(_results())
+    padded_h, padded_w, resized_h = expected
+    assert [img.shape for img in out['img']] == [(padded_h, padded_w, 3)] * 2
+    assert out['img_shape'] == [(padded_h, padded_w)] * 2
+    assert out['resize_img_shape'] == [(resized_h, padded_w)] * 2
+    assert all(img[resized_h:].max() == 0 and img[:resized_h].min() > 0 for img in out['img'])
+    assert out['scale_factor'] == scale
+
+
+def test_projection_scales_pixel_rows_only():
+    results = _results()
+    point = np.array([2.0, 20.0, 0.5, 1.0])  # LiDAR frame, 20 m ahead
+    pix = results['cam2img'][0] @ (results['lidar2cam'][0] @ point)[:3]
+    uv = pix[:2] / pix[2]
+    out = PaverMultiViewScalePad(scale=0.4).transform(results)
+    proj = out['lidar2img'][0] @ point
+    np.testing.assert_allclose(proj[:2] / proj[2], uv * 0.4, rtol=1e-12)
+    np.testing.assert_allclose(proj[2], pix[2])  # depth unchanged
+    assert out['cam2img'][0].shape == (4, 4)
+
+
+def test_mismatched_calibration_is_refused():
+    results = _results()
+    results['cam2img'] = results['cam2img'][:1]
+    with pytest.raises(ValueError, match='2 images but 1 cam2img'):
+        PaverMultiViewScalePad().transform(results)
+
+
+def test_bad_arguments_and_repr():
+    with pytest.raises(ValueError, match='scale'):
+        PaverMultiViewScalePad(scale=0)
+    assert 'scale=0.4' in repr(PaverMultiViewScalePad())
