@@ -1,0 +1,285 @@
+"""``init_cfg=dict(type='PaverPretrained', ...)``: load the PAVER encoder
+into an mmengine-based downstream model, loudly."""
+import os.path as osp
+from collections import OrderedDict
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
+
+import torch
+import torch.nn as nn
+from mmengine.logging import print_log
+from mmengine.model import is_model_wrapper
+from mmengine.model.weight_init import update_init_info
+from mmengine.registry import WEIGHT_INITIALIZERS
+
+from .. import transfer_keys as tk
+
+Mapping_ = Union[Mapping[str, str], Sequence[Tuple[str, str]]]
+
+
+def _pairs(mapping: Optional[Mapping_]) -> List[Tuple[str, str]]:
+    if not mapping:
+        return []
+    items = mapping.items() if isinstance(mapping, Mapping) else mapping
+    pairs = []
+    for item in items:
+        if len(item) != 2:
+            raise ValueError(f'PaverPretrained: mapping entry {item!r} must '
+                             'be a (checkpoint_prefix, model_prefix) pair')
+        pairs.append((str(item[0]), str(item[1])))
+    return pairs
+
+
+def _rename(key: str, pairs: Sequence[Tuple[str, str]]) -> str:
+    """First pair whose source prefix matches wins; others keep the name."""
+    for src, dst in pairs:
+        if key.startswith(src):
+            return dst + key[len(src):]
+    return key
+
+
+def _describe(entries, limit: int = 10) -> str:
+    shown = []
+    for key, info in entries[:limit]:
+        if isinstance(info, tuple) and len(info) == 2 and isinstance(
+                info[0], tuple):
+            shown.append(f'  {key}: checkpoint {list(info[0])}, model '
+                         f'{list(info[1])}')
+        else:
+            shown.append(f'  {key}: {list(info)}')
+    if len(entries) > limit:
+        shown.append(f'  ... and {len(entries) - limit} more')
+    return '\n'.join(shown)
+
+
+def load_encoder_weights(module: nn.Module,
+                         checkpoint: str,
+                         prefix: Optional[str] = None,
+                         mapping: Optional[Mapping_] = None,
+                         map_location: str = 'cpu',
+                         allow_partial: bool = False,
+                         allow_empty: bool = False,
+                         logger: str = 'current') -> Dict[str, object]:
+    """Copy the encoder sub-tree of a checkpoint into ``module``.
+
+    Only the transferable keys of SPEC section 7 (see
+    :mod:`projects.paver.models.transfer_keys`) are read, so the PAVER head
+    of a full pretraining checkpoint is never loaded. Names are then:
+
+    1. restricted to ``prefix`` and stripped of it (mmengine's ``Pretrained``
+       semantics: ``prefix='img_backbone.'`` loads into a backbone module);
+    2. renamed by ``mapping``: ``(checkpoint_prefix, model_prefix)`` pairs,
+       the first matching one applied, for downstream models whose layout
+       differs (e.g. ``('pts_bbox_head.transformer.encoder.',
+       'bev_encoder.')``).
+
+    Counts (against ``module.state_dict()``):
+      * loaded: in both, same shape, copied;
+      * shape-mismatched: in both, shape differs, not copied;
+      * unexpected: encoder tensors of the checkpoint the module lacks;
+      * missing: module tensors that map back to an encoder key the
+        checkpoint does not have;
+      * fresh: module tensors outside the encoder (decoders, heads), left
+        to their own initialisation.
+
+    Args:
+        module (nn.Module): Model (or sub-module) to fill.
+        checkpoint (str): PAVER checkpoint or an export of
+            tools/export_encoder.py.
+        prefix (str, optional): Sub-tree of the checkpoint for ``module``.
+        mapping (Mapping | Sequence[tuple[str, str]], optional): Renames.
+        map_location (str): ``torch.load`` location. Defaults to 'cpu'.
+        allow_partial (bool): Warn instead of raising when some encoder
+            tensors are missing, unexpected or shape-mismatched.
+        allow_empty (bool): Warn instead of raising when nothing loads.
+        logger (str): mmengine logger name.
+
+    Returns:
+        dict: ``checkpoint``, ``kind``, ``loaded``, ``missing``,
+        ``unexpected``, ``mismatched`` (key lists), ``num_fresh`` (int).
+
+    Raises:
+        RuntimeError: Nothing loaded, or only part of the encoder, naming
+            the checkpoint and the offending keys with shapes.
+    """
+    if is_model_wrapper(module):
+        module = module.module
+    pairs = _pairs(mapping)
+    ckpt, state_dict = tk.read_checkpoint(checkpoint,
+                                          map_location=map_location)
+    kind = tk.checkpoint_kind(ckpt, state_dict)
+    encoder = OrderedDict(
+        (k, v) for k, v in state_dict.items() if tk.is_transferable(k))
+    if prefix:
+        encoder = OrderedDict((k[len(prefix):], v)
+                              for k, v in encoder.items()
+                              if k.startswith(prefix))
+    source = OrderedDict((_rename(k, pairs), v) for k, v in encoder.items())
+    if len(source) != len(encoder):
+        raise ValueError(f'PaverPretrained: mapping {pairs} maps several '
+                         f'keys of {checkpoint} to one name')
+
+    def to_source(name: str) -> str:
+        """Module key -> the checkpoint key it would be read from."""
+        for src, dst in pairs:
+            if name.startswith(dst):
+                name = src + name[len(dst):]
+                break
+        return (prefix or '') + name
+
+    own = module.state_dict()
+    loaded, mismatched, unexpected = OrderedDict(), [], []
+    for k, v in source.items():
+        if k not in own:
+            unexpected.append((k, tuple(v.shape)))
+        elif tuple(own[k].shape) != tuple(v.shape):
+            mismatched.append((k, (tuple(v.shape), tuple(own[k].shape))))
+        else:
+            loaded[k] = v
+    missing = [(k, tuple(v.shape)) for k, v in own.items()
+               if k not in source and tk.is_transferable(to_source(k))]
+    num_fresh = sum(1 for k in own
+                    if k not in source and not tk.is_transferable(
+                        to_source(k)))
+    where = (f'{checkpoint}' + (f' (prefix {prefix!r})' if prefix else '')
+             + f' into {type(module).__name__}')
+    summary = (f'PaverPretrained: {where}: {len(loaded)} loaded, '
+               f'{len(missing)} missing, {len(unexpected)} unexpected, '
+               f'{len(mismatched)} shape-mismatched encoder tensors; '
+               f'{num_fresh} other tensors keep their own init')
+    details = '\n'.join(
+        f'{title}:\n{_describe(entries)}'
+        for title, entries in (('missing (in model, not in checkpoint)',
+                                missing),
+                               ('unexpected (in checkpoint, not in model)',
+                                unexpected),
+                               ('shape-mismatched', mismatched)) if entries)
+    if not loaded:
+        msg = (f'{summary}\nnothing of the encoder loads (checkpoint kind: '
+               f'{kind}, {len(encoder)} encoder tensors'
+               + (f' under {prefix!r}' if prefix else '') + ')'
+               + (f'\n{details}' if details else ''))
+        if not allow_empty:
+            raise RuntimeError(msg)
+        print_log(msg, logger=logger, level=30)
+    elif missing or unexpected or mismatched:
+        msg = f'{summary}\nonly part of the encoder loads:\n{details}'
+        if not allow_partial:
+            raise RuntimeError(msg)
+        print_log(msg, logger=logger, level=30)
+    else:
+        print_log(summary, logger=logger)
+    if loaded:
+        with torch.no_grad():
+            result = module.load_state_dict(loaded, strict=False)
+        # Every key was checked above; anything left here is a bug.
+        assert not result.unexpected_keys, result.unexpected_keys
+    return dict(checkpoint=checkpoint, kind=kind, loaded=list(loaded),
+                missing=[k for k, _ in missing],
+                unexpected=[k for k, _ in unexpected],
+                mismatched=[k for k, _ in mismatched], num_fresh=num_fresh)
+
+
+def _init_children_first(module: nn.Module) -> None:
+    """Run the pending ``init_weights`` of ``module``'s children now.
+
+    ``BaseModule.init_weights`` defers only ``type='Pretrained'`` until after
+    the children; any other initialiser of a module runs *before* its
+    children's ``init_weights`` (ResNet's Kaiming, the transformer's
+    xavier), which would overwrite what we load. Running them first and
+    marking them initialised makes the load final.
+    """
+    for child in module.children():
+        if is_model_wrapper(child) and not hasattr(child, 'init_weights'):
+            child = child.module
+        if hasattr(child, 'init_weights') and not getattr(
+                child, 'is_init', False):
+            child.init_weights()
+            if hasattr(child, '_params_init_info'):
+                update_init_info(
+                    child,
+                    init_info=f'Initialized by user-defined `init_weights`'
+                    f' in {child.__class__.__name__} ')
+            # Overridden init_weights (VAD-style heads) may not set it.
+            if hasattr(child, '_is_init'):
+                child._is_init = True
+            else:
+                child.is_init = True
+
+
+# Registered in mmengine's root registry so every scope (mmdet3d, mmdet,
+# none) resolves it, as mmengine's own 'Pretrained'.
+@WEIGHT_INITIALIZERS.register_module(name='PaverPretrained')
+class PaverPretrainedInit:
+    """Initialise a module from the PAVER encoder of a checkpoint.
+
+    Use it as the downstream model's (or a sub-module's) ``init_cfg``::
+
+        model = dict(
+            type='MyBEVDetector',
+            init_cfg=dict(type='PaverPretrained',
+                          checkpoint='paver_vad-tiny_encoder.pth'))
+
+    With ``prefix='img_backbone.'`` on ``model.img_backbone.init_cfg`` only
+    that sub-tree loads. See :func:`load_encoder_weights` for the counts and
+    the failure rules (by default nothing or a partial encoder raises).
+
+    mmengine applies a module's own ``init_cfg`` list in order, so put this
+    entry last in a list (an initialiser after it would overwrite the load).
+    For mmcv 1.x models such as the original VAD use ``load_from`` instead:
+    their heads override ``init_weights`` and this registry is mmengine's.
+
+    Args:
+        checkpoint (str): PAVER checkpoint or encoder export.
+        prefix (str, optional): Checkpoint sub-tree for this module.
+        mapping (Mapping | Sequence[tuple[str, str]], optional):
+            ``(checkpoint_prefix, model_prefix)`` renames.
+        map_location (str): ``torch.load`` location. Defaults to 'cpu'.
+        allow_partial (bool): Warn instead of raising on a partial load.
+        allow_empty (bool): Warn instead of raising when nothing loads.
+        init_children_first (bool): Run the children's pending
+            ``init_weights`` before loading (see
+            :func:`_init_children_first`). Defaults to True.
+    """
+
+    def __init__(self,
+                 checkpoint: str,
+                 prefix: Optional[str] = None,
+                 mapping: Optional[Mapping_] = None,
+                 map_location: str = 'cpu',
+                 allow_partial: bool = False,
+                 allow_empty: bool = False,
+                 init_children_first: bool = True) -> None:
+        if not isinstance(checkpoint, str) or not checkpoint:
+            raise ValueError('PaverPretrained: checkpoint must be a path, '
+                             f'got {checkpoint!r}')
+        self.checkpoint = checkpoint
+        self.prefix = prefix
+        self.mapping = _pairs(mapping)
+        self.map_location = map_location
+        self.allow_partial = allow_partial
+        self.allow_empty = allow_empty
+        self.init_children_first = init_children_first
+        self.report: Optional[Dict[str, object]] = None
+
+    def __call__(self, module: nn.Module) -> None:
+        if not osp.isfile(self.checkpoint):
+            raise FileNotFoundError(
+                f'PaverPretrained: checkpoint not found: {self.checkpoint}')
+        if self.init_children_first:
+            _init_children_first(module)
+        self.report = load_encoder_weights(
+            module, self.checkpoint, prefix=self.prefix,
+            mapping=self.mapping, map_location=self.map_location,
+            allow_partial=self.allow_partial, allow_empty=self.allow_empty)
+        if hasattr(module, '_params_init_info'):
+            update_init_info(module, init_info=self._get_init_info())
+
+    def _get_init_info(self) -> str:
+        return (f'{self.__class__.__name__}: load the PAVER encoder from '
+                f'{self.checkpoint}')
+
+    def __repr__(self) -> str:
+        return (f'{self.__class__.__name__}(checkpoint={self.checkpoint!r}, '
+                f'prefix={self.prefix!r}, mapping={self.mapping!r}, '
+                f'allow_partial={self.allow_partial}, '
+                f'allow_empty={self.allow_empty})')
