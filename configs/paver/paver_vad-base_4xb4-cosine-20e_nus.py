@@ -8,6 +8,13 @@ _base_ = [
     './_base_/default_runtime.py',
 ]
 
+# VAD starts its backbone from ImageNet; so does PAVER's pretraining.
+model = dict(
+    img_backbone=dict(
+        init_cfg=dict(
+            _delete_=True, type='Pretrained',
+            checkpoint='torchvision://resnet50')))
+
 _pc_range_ = [-15.0, -30.0, -2.0, 15.0, 30.0, 2.0]
 _bev_size_ = (200, 200)
 _target_steps_ = [

@@ -5,6 +5,9 @@
 # input size (6 x 640 x 384) that is a few minutes on 2 cores.
 _base_ = ['./paver_vad-tiny_4xb4-cosine-20e_nus.py']
 
+# Offline demo: no ImageNet download, the backbone starts from scratch.
+model = dict(img_backbone=dict(init_cfg=None))
+
 data_root = 'data/paver_demo/'
 _demo_loader_ = dict(batch_size=1, num_workers=0, persistent_workers=False)
 train_dataloader = dict(

@@ -8,3 +8,11 @@ _base_ = [
     './_base_/schedules/cosine-20e.py',
     './_base_/default_runtime.py',
 ]
+
+# VAD starts its backbone from ImageNet; so does PAVER's pretraining
+# (downloads once through torchvision; or set a local resnet50 .pth path).
+model = dict(
+    img_backbone=dict(
+        init_cfg=dict(
+            _delete_=True, type='Pretrained',
+            checkpoint='torchvision://resnet50')))
