@@ -59,3 +59,31 @@ def nuscenes_demo_sweep(nuscenes_demo_dir: str):
     import numpy as np
     path, = glob.glob(osp.join(nuscenes_demo_dir, '*LIDAR_TOP*.pcd.bin'))
     return np.fromfile(path, dtype=np.float32).reshape(-1, 5)
+
+
+def _load_tool(name: str):
+    """Import ``tools/<name>.py`` (tools are scripts, not a package)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        f'paver_tools_{name}', osp.join(PROJECT_ROOT, 'tools', f'{name}.py'))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope='session')
+def demo_scene(tmp_path_factory) -> dict:
+    """A 3-keyframe built-in demo scene, converted to VAD infos with and
+    without its CAN bus: dict(root, meta, infos, infos_no_can)."""
+    import json
+    root = str(tmp_path_factory.mktemp('demo_scene'))
+    _load_tool('create_demo_data').main(
+        ['--out', root, '--num-frames', '3', '--quiet'])
+    converter = _load_tool('create_data')
+    args = ['--root', root, '--version', 'v1.0-mini', '--quiet']
+    infos, _ = converter.main(args + ['--out-dir', root])
+    no_can_dir = str(tmp_path_factory.mktemp('demo_no_can'))
+    infos_no_can, _ = converter.main(args + ['--out-dir', no_can_dir, '--no-can-bus'])
+    with open(osp.join(root, 'demo_meta.json')) as f:
+        meta = json.load(f)
+    return dict(root=root, meta=meta, infos=infos, infos_no_can=infos_no_can)

@@ -1,0 +1,47 @@
+"""PaverNuScenesDataset on the converted demo scene against its known truth."""
+import os.path as osp
+
+import numpy as np
+import pytest
+
+from projects.paver.datasets import VAD_CAMERA_ORDER, PaverNuScenesDataset
+
+
+def test_poses_calibrations_and_can_speeds(demo_scene):
+    meta = demo_scene['meta']
+    dataset = PaverNuScenesDataset(
+        ann_file=demo_scene['infos'], data_root=demo_scene['root'])
+    assert len(dataset) == meta['num_frames'] == 3
+    lidar2ego = np.array(meta['calibration']['LIDAR_TOP']['sensor2ego'])
+    for idx, frame in enumerate(meta['frames']):
+        sample = dataset.get_data_info(idx)
+        assert sample['token'] == frame['sample_token']
+        assert sample['speed_source'] == 'can_bus'
+        assert sample['ego_speed'] == pytest.approx(frame['speed'], abs=1e-5)
+        np.testing.assert_allclose(sample['lidar2ego'], lidar2ego, atol=1e-7)
+        np.testing.assert_allclose(sample['ego2global'], frame['ego2global'], atol=1e-7)
+        assert sample['timestamp'] == pytest.approx(frame['timestamp'] / 1e6)
+        for cam_idx, cam in enumerate(VAD_CAMERA_ORDER):
+            intrinsic = np.eye(4)
+            intrinsic[:3, :3] = meta['calibration'][cam]['camera_intrinsic']
+            expected = intrinsic @ np.linalg.inv(frame['cams'][cam]['sensor2lidar'])
+            np.testing.assert_allclose(sample['lidar2img'][cam_idx], expected,
+                                       rtol=1e-6, atol=1e-6)
+            assert sample['img_filename'][cam_idx] == osp.join(
+                demo_scene['root'], frame['cams'][cam]['filename'])
+        assert sample['lidar_path'] == osp.join(demo_scene['root'], frame['lidar_path'])
+
+
+def test_pose_speeds_without_can_bus(demo_scene):
+    meta = demo_scene['meta']
+    dataset = PaverNuScenesDataset(
+        ann_file=demo_scene['infos_no_can'], data_root=demo_scene['root'])
+    # One-sided differences at the ends of the scene are off by a * dt / 2.
+    end_error = meta['ego_motion']['accel'] * 0.25
+    for idx, frame in enumerate(meta['frames']):
+        sample = dataset.get_data_info(idx)
+        assert sample['speed_source'] == 'ego_pose'
+        interior = 0 < idx < len(meta['frames']) - 1
+        assert sample['ego_speed'] == pytest.approx(
+            frame['speed'], abs=1e-3 if interior else end_error + 1e-3)
+        np.testing.assert_array_equal(sample['can_bus'][7:16], 0.0)
