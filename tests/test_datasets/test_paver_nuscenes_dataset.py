@@ -21,21 +21,19 @@ def _box_hits(sample: dict, raw: dict, scale: float = 1.0) -> tuple:
     """Count annotated 3D box centres that project inside the matching 2D box.
 
     ``cam_instances`` (real nuScenes ground truth) hold camera-frame boxes;
-    each is matched to the LiDAR-frame ``instances`` box whose bottom centre,
-    moved into the camera by ``lidar2cam``, is nearest. Returns (hits, total).
+    each is matched to the LiDAR-frame ``instances`` box whose centre, moved
+    into the camera by ``lidar2cam``, is nearest. Returns (hits, total).
     """
-    lidar_boxes = np.array([ins['bbox_3d'] for ins in raw['instances']])
-    bottoms = lidar_boxes[:, :3]
-    centres = bottoms + np.stack(
-        [np.zeros(len(bottoms)), np.zeros(len(bottoms)), lidar_boxes[:, 5] / 2], 1)
+    # nuScenes-derived mmdet3d infos store gravity centres in both frames.
+    centres = np.array([ins['bbox_3d'][:3] for ins in raw['instances']])
     hits = total = 0
     for cam_idx, cam in enumerate(VAD_CAMERA_ORDER):
         lidar2cam = np.asarray(raw['images'][cam]['lidar2cam'])
-        cam_bottoms = (np.c_[bottoms, np.ones(len(bottoms))] @ lidar2cam.T)[:, :3]
+        cam_centres = (np.c_[centres, np.ones(len(centres))] @ lidar2cam.T)[:, :3]
         uv, depth = _project(np.asarray(sample['lidar2img'][cam_idx]), centres)
         for ins in raw['cam_instances'][cam]:
             nearest = np.argmin(
-                np.linalg.norm(cam_bottoms - np.asarray(ins['bbox_3d'][:3]), axis=1))
+                np.linalg.norm(cam_centres - np.asarray(ins['bbox_3d'][:3]), axis=1))
             x0, y0, x1, y1 = np.asarray(ins['bbox']) * scale
             u, v = uv[nearest]
             total += 1

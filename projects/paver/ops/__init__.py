@@ -1,1 +1,16 @@
 """PAVER ops."""
+from .action_rollout import (control_families, ego_poses_to_lidar,
+                             rollout_controls, tile_controls)
+from .action_targets import action_targets, lateral_query_points, query_cells
+from .evidence_map import (FREE, OCCUPIED, UNKNOWN, build_evidence_map,
+                           classify_returns, metric_to_cell_units,
+                           trace_evidence)
+from .ground_estimate import lowest_return_ground, slope_limited_envelope
+
+__all__ = [
+    'UNKNOWN', 'FREE', 'OCCUPIED', 'build_evidence_map', 'classify_returns',
+    'metric_to_cell_units', 'trace_evidence', 'lowest_return_ground',
+    'slope_limited_envelope', 'control_families', 'tile_controls',
+    'rollout_controls', 'ego_poses_to_lidar', 'lateral_query_points',
+    'query_cells', 'action_targets'
+]

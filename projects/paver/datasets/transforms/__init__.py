@@ -1,5 +1,11 @@
 """PAVER data transforms."""
+from .action_sampler import ActionSampler
+from .lidar_evidence_transform import LidarEvidenceTransform
+from .paver_action_targets import PaverActionTargets
 from .paver_multi_view_scale_pad import PaverMultiViewScalePad
 from .paver_pack_3d_inputs import PaverPack3DInputs
 
-__all__ = ['PaverMultiViewScalePad', 'PaverPack3DInputs']
+__all__ = [
+    'ActionSampler', 'LidarEvidenceTransform', 'PaverActionTargets',
+    'PaverMultiViewScalePad', 'PaverPack3DInputs'
+]

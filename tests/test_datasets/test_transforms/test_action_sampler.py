@@ -1,0 +1,237 @@
+"""ActionSampler: rollout equations, LiDAR-frame poses, reproducible noise."""
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch.utils.data
+from mmdet3d.registry import TRANSFORMS
+
+from projects.paver.datasets.transforms import ActionSampler
+from projects.paver.ops.action_rollout import (control_families,
+                                               ego_poses_to_lidar,
+                                               rollout_controls, tile_controls)
+
+# exact -90 deg yaw mount, LiDAR 0.94 m ahead of and 1.84 m above the axle
+LIDAR2EGO_90 = np.array([[0., 1., 0., 0.94], [-1., 0., 0., 0.],
+                         [0., 0., 1., 1.84], [0., 0., 0., 1.]])
+
+
+def _results(token='tok', speed=7.5, lidar2ego=LIDAR2EGO_90):
+    return dict(token=token, ego_speed=speed, lidar2ego=np.array(lidar2ego))
+
+
+def test_rollout_against_hand_computation():
+    states = rollout_controls(4.0, np.array([-2.0]), np.array([0.2]), 3, 0.5)
+    v = [3.0, 2.0, 1.0]  # 4 - 2 * t * 0.5
+    psi = [0.1, 0.2, 0.3]  # 0.2 * t * 0.5
+    x = np.cumsum([vi * math.cos(p) * 0.5 for vi, p in zip(v, psi)])
+    y = np.cumsum([vi * math.sin(p) * 0.5 for vi, p in zip(v, psi)])
+    np.testing.assert_allclose(states[0], np.stack([x, y, psi, v], 1))
+    assert states.shape == (1, 3, 4)
+    # first step by hand: 3 * cos(0.1) * 0.5
+    assert states[0, 0, 0] == pytest.approx(1.4925062479170388)
+    assert states[0, 0, 1] == pytest.approx(0.14975012497024403)
+
+
+def test_speed_never_negative_and_psi_is_w_t_dt():
+    rng = np.random.default_rng(0)
+    a = rng.uniform(-6, 3, 50)
+    w = rng.uniform(-0.5, 0.5, 50)
+    states = rollout_controls(3.0, a, w, 8, 0.5)
+    assert (states[..., 3] >= 0).all()
+    t = np.arange(1, 9) * 0.5
+    np.testing.assert_allclose(states[..., 2], w[:, None] * t[None])
+    stopped = rollout_controls(2.0, np.array([-4.0]), np.array([0.0]), 4, 0.5)
+    np.testing.assert_allclose(stopped[0, :, 3], [0, 0, 0, 0])
+    np.testing.assert_allclose(stopped[0, :, 0], [0, 0, 0, 0])
+    # a negative speed is clamped to standing still
+    assert (rollout_controls(-1.0, np.zeros(1), np.zeros(1), 2, 0.5) == 0).all()
+
+
+def test_families_are_tiled_over_slots():
+    fam = control_families((-1.0, 1.0), (0.0, 0.1, 0.2))
+    np.testing.assert_array_equal(
+        fam, [[-1, 0], [-1, .1], [-1, .2], [1, 0], [1, .1], [1, .2]])
+    tiled = tile_controls(fam, 8)
+    np.testing.assert_array_equal(tiled[6:], fam[:2])
+    with pytest.raises(ValueError):
+        control_families((), (0.0, ))
+
+
+def test_lidar_poses_on_the_real_frame(nuscenes_demo_info):
+    lidar2ego = np.array(
+        nuscenes_demo_info['data_list'][0]['lidar_points']['lidar2ego'])
+    sampler = ActionSampler(accels=(0.0, ), yaw_rates=(0.0, 0.3), num_slots=2,
+                            test_mode=True)
+    out = sampler(_results(speed=8.0, lidar2ego=lidar2ego))
+    states = out['action_states'].astype(np.float64)
+    centers, headings = out['action_centers'], out['action_headings']
+    # independent inverse of a rigid transform: R^T (p - t)
+    rot, trans = lidar2ego[:3, :3], lidar2ego[:3, 3]
+    ego = np.concatenate([states[..., :2], np.zeros(states.shape[:2] + (1, ))],
+                         -1)
+    np.testing.assert_allclose(centers, ((ego - trans) @ rot)[..., :2],
+                               atol=1e-4)
+    d = np.stack([np.cos(states[..., 2]), np.sin(states[..., 2]),
+                  np.zeros(states.shape[:2])], -1) @ rot
+    np.testing.assert_allclose(headings, np.arctan2(d[..., 1], d[..., 0]),
+                               atol=1e-5)
+    # straight ahead goes to LiDAR +y with heading ~ +90 deg
+    straight = centers[0]
+    assert np.all(np.diff(straight[:, 1]) > 3.9)  # 8 m/s * 0.5 s
+    assert np.all(np.abs(straight[:, 0]) < 0.1)
+    np.testing.assert_allclose(headings[0], math.pi / 2, atol=0.01)
+    # the ego origin (rear axle) is 0.944 m behind the LiDAR, and the pose
+    # is taken on the ground, 1.84 m below a sensor pitched by 0.0242 rad
+    assert straight[0, 1] == pytest.approx(4.0 - 0.944 + 1.84 * 0.0242,
+                                           abs=0.005)
+    # a left turn (w > 0) bends towards LiDAR -x
+    assert centers[1, -1, 0] < -1.0
+    assert headings[1, -1] > math.pi / 2
+
+
+def test_ego_to_lidar_round_trip_with_the_inverse():
+    states = rollout_controls(5.0, np.array([0.5, -1.0]), np.array([0.1,
+                                                                    -0.2]), 6,
+                              0.5)
+    centers, headings = ego_poses_to_lidar(states, LIDAR2EGO_90)
+    # exact 90 deg mount: LiDAR (x, y) = (-y_ego, x_ego - 0.94)
+    np.testing.assert_allclose(centers[..., 0], -states[..., 1], atol=1e-12)
+    np.testing.assert_allclose(centers[..., 1], states[..., 0] - 0.94,
+                               atol=1e-12)
+    np.testing.assert_allclose(headings, states[..., 2] + math.pi / 2,
+                               atol=1e-12)
+    with pytest.raises(ValueError, match='lidar2ego'):
+        ego_poses_to_lidar(states, np.eye(3))
+
+
+def test_outputs_shapes_dtypes_and_registry():
+    sampler = TRANSFORMS.build(dict(type='ActionSampler', num_slots=7,
+                                    num_steps=5))
+    out = sampler(_results())
+    assert out['action_states'].shape == (7, 5, 4)
+    assert out['action_centers'].shape == (7, 5, 2)
+    assert out['action_headings'].shape == (7, 5)
+    assert out['action_controls'].shape == (7, 2)
+    for key in ('action_states', 'action_centers', 'action_headings'):
+        assert out[key].dtype == np.float32
+        assert np.isfinite(out[key]).all()
+    assert 'num_slots=7' in repr(sampler)
+
+
+def test_test_mode_has_no_noise():
+    sampler = ActionSampler(test_mode=True)
+    a = sampler(_results())['action_controls']
+    b = sampler(_results())['action_controls']
+    np.testing.assert_array_equal(a, b)
+    expected = tile_controls(
+        control_families((-2.0, -1.0, 0.0, 1.0), (-0.15, 0.0, 0.15)), 12)
+    np.testing.assert_array_equal(a, expected.astype(np.float32))
+
+
+def _controls(sampler, token='tok'):
+    return sampler(_results(token=token))['action_controls']
+
+
+def test_same_seed_same_noise_and_different_seed_differs():
+    a = _controls(ActionSampler(seed=3))
+    b = _controls(ActionSampler(seed=3))
+    np.testing.assert_array_equal(a, b)
+    assert not np.allclose(a, _controls(ActionSampler(seed=4)))
+    assert not np.allclose(a, _controls(ActionSampler(seed=3), token='other'))
+    base = _controls(ActionSampler(test_mode=True))
+    assert not np.allclose(a, base)
+    assert np.abs(a - base).max() < 5 * 0.3
+
+
+def test_noise_differs_between_epochs_and_workers(monkeypatch):
+    # Epochs with a long-lived transform (main process / persistent
+    # workers): the visit counter changes the draw.
+    sampler = ActionSampler(seed=0)
+    first, second = _controls(sampler), _controls(sampler)
+    assert not np.allclose(first, second)
+    # Workers re-created every epoch start from a fresh copy (visit 0 again)
+    # but torch gives them a new seed (base_seed + worker id) each epoch.
+
+    def worker(wid, base_seed):
+        info = SimpleNamespace(id=wid, num_workers=2, seed=base_seed + wid)
+        monkeypatch.setattr(torch.utils.data, 'get_worker_info', lambda: info)
+        return _controls(ActionSampler(seed=0))
+
+    w0_epoch0 = worker(0, 1234567890123)
+    w1_epoch0 = worker(1, 1234567890123)
+    w0_epoch1 = worker(0, 987654321)
+    assert not np.allclose(w0_epoch0, w1_epoch0)
+    assert not np.allclose(w0_epoch0, w0_epoch1)
+    assert not np.allclose(w0_epoch0, first)
+    # ... and the same worker seed reproduces the same draw
+    np.testing.assert_array_equal(w0_epoch0, worker(0, 1234567890123))
+    # distributed ranks whose workers got the same torch seed still differ
+    import projects.paver.datasets.transforms.action_sampler as module
+    monkeypatch.setattr(module, '_rank', lambda: 1)
+    assert not np.allclose(w0_epoch0, worker(0, 1234567890123))
+
+
+def test_noise_statistics():
+    sampler = ActionSampler(accel_noise=0.3, yaw_rate_noise=0.04, seed=1)
+    base = tile_controls(
+        control_families(sampler.accels, sampler.yaw_rates), 12)
+    noise = np.stack([
+        _controls(sampler, token=f't{i}') - base for i in range(200)
+    ]).reshape(-1, 2)
+    assert np.abs(noise.mean(0)).max() < 0.03
+    np.testing.assert_allclose(noise.std(0), [0.3, 0.04], rtol=0.1)
+
+
+def test_speed_and_lidar2ego_inputs():
+    sampler = ActionSampler(test_mode=True)
+    with pytest.raises(KeyError, match='ego_speed'):
+        sampler(dict(token='t', lidar2ego=LIDAR2EGO_90))
+    with pytest.raises(KeyError, match='ego_speed'):
+        sampler(_results(speed=float('nan')))
+    fallback = ActionSampler(test_mode=True, default_speed=5.0)
+    out = fallback(dict(token='t', ego_speed=float('nan'),
+                        lidar2ego=LIDAR2EGO_90))
+    assert out['action_states'][0, 0, 3] == pytest.approx(5.0 - 2.0 * 0.5)
+    # mmdet3d info layout
+    out = sampler(dict(token='t', ego_speed=2.0,
+                       lidar_points=dict(lidar2ego=LIDAR2EGO_90.tolist())))
+    assert np.isfinite(out['action_centers']).all()
+    with pytest.raises(KeyError, match='lidar2ego'):
+        sampler(dict(token='t', ego_speed=2.0))
+    with pytest.raises(ValueError, match='lidar2ego'):
+        sampler(_results(lidar2ego=np.eye(3)))
+    with pytest.raises(ValueError):
+        ActionSampler(num_steps=0)
+
+
+class _SameTokenDataset(torch.utils.data.Dataset):
+    """Four items of one token, so only worker and epoch can differ."""
+
+    def __init__(self) -> None:
+        self.sampler = ActionSampler(seed=0)
+
+    def __len__(self) -> int:
+        return 4
+
+    def __getitem__(self, idx: int) -> np.ndarray:
+        return self.sampler(_results(token='same'))['action_controls']
+
+
+def _two_epochs(torch_seed: int) -> list:
+    torch.manual_seed(torch_seed)  # what mmengine's randomness.seed does
+    loader = torch.utils.data.DataLoader(_SameTokenDataset(), batch_size=None,
+                                         num_workers=2)
+    return [np.stack([x.numpy() for x in loader]) for _ in range(2)]
+
+
+def test_real_dataloader_workers_and_epochs():
+    run = _two_epochs(0)
+    # items 0, 2 come from worker 0 and 1, 3 from worker 1 (round robin)
+    assert not np.allclose(run[0][0], run[0][1])  # workers differ
+    assert not np.allclose(run[0][0], run[0][2])  # visits differ
+    assert not np.allclose(run[0], run[1])  # re-created workers: new epoch
+    again = _two_epochs(0)
+    np.testing.assert_array_equal(run[0], again[0])  # reproducible
+    np.testing.assert_array_equal(run[1], again[1])

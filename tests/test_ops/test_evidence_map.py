@@ -1,0 +1,296 @@
+"""Evidence-map kernel: exact traversal against a slow reference, hand-built
+rays, the local-ground obstacle test and bad input."""
+import math
+
+import numpy as np
+import pytest
+
+from projects.paver.ops.evidence_map import (FREE, OCCUPIED, RETURN_GROUND,
+                                             RETURN_OBSTACLE, RETURN_SKIP,
+                                             UNKNOWN, build_evidence_map,
+                                             classify_returns,
+                                             metric_to_cell_units,
+                                             trace_evidence)
+from projects.paver.ops.ground_estimate import (lowest_return_ground,
+                                                slope_limited_envelope)
+
+PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+NO_BOX = (1e9, 1e9, 1e9, 1e9)  # self_box that holds nothing
+
+
+# --------------------------------------------------------------------------
+# Slow reference. Definition: a ray crosses a cell when the segment O -> P
+# spends a positive length in it (cells half-open). Along the segment, the
+# cell at parameter tau is (start cell) + step * (number of grid lines of
+# each axis met at t <= tau), t_k = (k - a0) * (1 / da) for line k. So the
+# crossed cells are read off at tau = 0 and at every distinct line time in
+# (0, 1). Nothing is stepped: lines are enumerated and counted.
+# --------------------------------------------------------------------------
+def _axis_lines(a0: float, da: float, a1: float, n: int):
+    if da == 0:
+        return math.floor(a0), 0, np.empty(0)
+    if da > 0:
+        start = math.floor(a0)
+        # lines past the far border only lead further outside: stop there
+        ks = np.arange(start + 1, min(math.floor(a1) + 1, n + 1) + 1)
+        step = 1
+    else:
+        start = math.ceil(a0) - 1
+        ks = np.arange(start, max(math.ceil(a1) - 1, -1) - 1, -1)
+        step = -1
+    t = (ks.astype(np.float64) - a0) * (1.0 / da)
+    return start, step, t[(t > 0) & (t < 1)]
+
+
+def reference_crossed_cells(u0, v0, u1, v1, h, w):
+    """In-grid (row, col) cells crossed by the open segment, as a set."""
+    du, dv = u1 - u0, v1 - v0
+    if du == 0 and dv == 0:
+        return set()
+    ix0, sx, tx = _axis_lines(u0, du, u1, w)
+    iy0, sy, ty = _axis_lines(v0, dv, v1, h)
+    taus = np.unique(np.concatenate([[0.0], tx, ty]))
+    cols = ix0 + sx * np.searchsorted(tx, taus, side='right')
+    rows = iy0 + sy * np.searchsorted(ty, taus, side='right')
+    keep = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    return set(zip(rows[keep].tolist(), cols[keep].tolist()))
+
+
+def reference_trace(u, v, codes, origin_uv, hw):
+    h, w = hw
+    grid = np.full((h, w), UNKNOWN, np.uint8)
+    for i in np.flatnonzero(codes != RETURN_SKIP):
+        for r, c in reference_crossed_cells(origin_uv[0], origin_uv[1], u[i],
+                                            v[i], h, w):
+            grid[r, c] = FREE
+    for code, value in ((RETURN_GROUND, FREE), (RETURN_OBSTACLE, OCCUPIED)):
+        for i in np.flatnonzero(codes == code):
+            if 0 <= u[i] < w and 0 <= v[i] < h:
+                grid[math.floor(v[i]), math.floor(u[i])] = value
+    return grid
+
+
+def _trace(endpoints, codes, origin, hw):
+    e = np.asarray(endpoints, dtype=np.float64).reshape(-1, 2)
+    return trace_evidence(e[:, 0], e[:, 1], np.asarray(codes, np.int8),
+                          origin, hw)
+
+
+def _cells(grid, value):
+    return set(map(tuple, np.argwhere(grid == value).tolist()))
+
+
+# ---------------------------------------------------------------- reference
+@pytest.mark.parametrize('hw', [(100, 100), (200, 200)])
+def test_kernel_matches_reference_on_real_sweep(nuscenes_demo_sweep, hw):
+    u, v, codes, _ = classify_returns(nuscenes_demo_sweep, PCR, hw)
+    assert (codes != RETURN_SKIP).sum() > 15000
+    origin = tuple(float(a) for a in metric_to_cell_units(0.0, 0.0, PCR, hw))
+    assert origin == (hw[1] / 2, hw[0] / 2)  # the sensor sits on a corner
+    kernel = trace_evidence(u, v, codes, origin, hw)
+    np.testing.assert_array_equal(kernel, reference_trace(u, v, codes, origin,
+                                                          hw))
+    # and the full wrapper is the same map
+    np.testing.assert_array_equal(
+        build_evidence_map(nuscenes_demo_sweep, PCR, hw), kernel)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_kernel_matches_reference_on_random_sweeps(seed):
+    rng = np.random.default_rng(seed)
+    hw = (int(rng.integers(3, 40)), int(rng.integers(3, 40)))
+    n = 400
+    # endpoints inside, outside and exactly on grid lines / corners
+    e = rng.uniform(-10, 50, (n, 2))
+    e[:n // 4] = np.round(e[:n // 4])
+    e[n // 4:n // 2, 0] = np.round(e[n // 4:n // 2, 0] * 2) / 2
+    codes = rng.integers(0, 3, n).astype(np.int8)
+    for origin in [(hw[1] / 2, hw[0] / 2), (0.3, 1.7), (2.0, 1.0),
+                   tuple(rng.uniform(-5, 45, 2))]:
+        kernel = _trace(e, codes, origin, hw)
+        ref = reference_trace(e[:, 0], e[:, 1], codes, origin, hw)
+        np.testing.assert_array_equal(kernel, ref)
+    # diagonal rays through many corners from a corner origin
+    d = np.stack([np.arange(-8, 9), np.arange(-8, 9)[::-1]], 1) * 1.0 + 10
+    for origin in [(10.0, 10.0), (10.5, 10.5)]:
+        kernel = _trace(d, np.full(len(d), RETURN_GROUND), origin, (20, 20))
+        ref = reference_trace(d[:, 0], d[:, 1], np.full(len(d), 1), origin,
+                              (20, 20))
+        np.testing.assert_array_equal(kernel, ref)
+
+
+# -------------------------------------------------------------- hand-built
+def test_ray_along_a_row():
+    grid = _trace([(6.5, 1.5)], [RETURN_OBSTACLE], (0.5, 1.5), (4, 8))
+    assert _cells(grid, FREE) == {(1, c) for c in range(6)}
+    assert _cells(grid, OCCUPIED) == {(1, 6)}
+
+
+def test_ray_along_a_diagonal_skips_side_cells():
+    grid = _trace([(3.5, 3.5)], [RETURN_GROUND], (0.5, 0.5), (5, 5))
+    assert _cells(grid, FREE) == {(0, 0), (1, 1), (2, 2), (3, 3)}
+    assert _cells(grid, OCCUPIED) == set()
+
+
+def test_ray_through_a_cell_corner():
+    # O = (0.75, 0.5), P = (1.75, 2.5) meets u = 1 and v = 1 at t = 0.25.
+    grid = _trace([(1.75, 2.5)], [RETURN_OBSTACLE], (0.75, 0.5), (4, 4))
+    assert _cells(grid, FREE) == {(0, 0), (1, 1)}
+    assert _cells(grid, OCCUPIED) == {(2, 1)}
+    assert grid[0, 1] == UNKNOWN and grid[1, 0] == UNKNOWN
+
+
+def test_ray_ending_exactly_on_a_cell_border():
+    # Forward: P on line u = 3 -> crossed cols 0..2, endpoint cell col 3.
+    grid = _trace([(3.0, 0.5)], [RETURN_OBSTACLE], (0.5, 0.5), (1, 5))
+    assert _cells(grid, FREE) == {(0, 0), (0, 1), (0, 2)}
+    assert _cells(grid, OCCUPIED) == {(0, 3)}
+    grid = _trace([(3.0, 0.5)], [RETURN_GROUND], (0.5, 0.5), (1, 5))
+    assert _cells(grid, FREE) == {(0, 0), (0, 1), (0, 2), (0, 3)}
+    # Backward: P on line u = 1 -> crossed cols 3..1, endpoint cell col 1.
+    grid = _trace([(1.0, 0.5)], [RETURN_OBSTACLE], (3.5, 0.5), (1, 5))
+    assert _cells(grid, FREE) == {(0, 2), (0, 3)}
+    assert _cells(grid, OCCUPIED) == {(0, 1)}
+
+
+def test_ray_along_a_grid_line_uses_half_open_cells():
+    # The line u = 2 belongs to column 2 ([2, 3)).
+    grid = _trace([(2.0, 3.5)], [RETURN_GROUND], (2.0, 0.5), (4, 4))
+    assert _cells(grid, FREE) == {(0, 2), (1, 2), (2, 2), (3, 2)}
+
+
+def test_off_centre_sensor_and_non_square_cells():
+    # 4 x 6 grid over x [-3, 3), y [-6, 6): dx = 1 m, dy = 3 m.
+    pcr = (-3.0, -6.0, -2.0, 3.0, 6.0, 2.0)
+    ground = [(x, y, -1.8) for x in np.arange(-2.75, 3, 0.5)
+              for y in np.arange(-5.75, 6, 0.5)]
+    # obstacle at (2.5, 4.5): cell (3, 5); sensor off-centre at (-1.5, -4.5)
+    # (cell units (1.5, 0.5)); the ray is the diagonal u: 1.5 -> 5.5,
+    # v: 0.5 -> 3.5 in cell units: slope 3/4.
+    pts = np.array([(2.5, 4.5, -1.8), (2.5, 4.5, -0.5)], np.float64)
+    kw = dict(min_range=0.0, self_box=NO_BOX)
+    grid = build_evidence_map(pts, pcr, (4, 6), sensor_origin=(-1.5, -4.5),
+                              **kw)
+    u0, v0, u1, v1 = 1.5, 0.5, 5.5, 3.5
+    expected = reference_crossed_cells(u0, v0, u1, v1, 4, 6)
+    assert expected == {(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4),
+                        (3, 4), (3, 5)}
+    assert _cells(grid, OCCUPIED) == {(3, 5)}
+    assert _cells(grid, FREE) == expected - {(3, 5)}
+    # a dense ground carpet frees more but never occupies
+    grid = build_evidence_map(np.array(ground), pcr, (4, 6),
+                              sensor_origin=(-1.5, -4.5), **kw)
+    assert _cells(grid, OCCUPIED) == set()
+    assert (grid == FREE).all()
+
+
+def test_hidden_obstacle_stays_unknown():
+    # Obstacle A at col 3 of row 1; the LiDAR sees nothing behind it, so
+    # the hidden obstacle B's cell (col 6) and the cells between stay UNKNOWN.
+    grid = _trace([(3.5, 1.5)], [RETURN_OBSTACLE], (0.5, 1.5), (3, 8))
+    assert grid[1, 3] == OCCUPIED
+    assert (grid[1, 4:] == UNKNOWN).all()
+    assert (grid[1, :3] == FREE).all()
+
+
+def test_rays_leaving_the_grid_free_inside_and_mark_nothing_outside():
+    grid = _trace([(20.5, 1.5), (-30.0, 2.5)], [RETURN_OBSTACLE] * 2,
+                  (2.5, 1.5), (3, 6))
+    assert _cells(grid, OCCUPIED) == set()
+    # the left ray meets v = 2 only at t = 0.5, far outside the grid
+    assert _cells(grid, FREE) == {(1, c) for c in range(6)}
+    np.testing.assert_array_equal(
+        grid, reference_trace(np.array([20.5, -30.0]), np.array([1.5, 2.5]),
+                              np.array([2, 2]), (2.5, 1.5), (3, 6)))
+
+
+def test_obstacle_overrides_free_and_zero_length_ray():
+    # ray 1 crosses (1, 2), ray 2 ends there as an obstacle
+    grid = _trace([(5.5, 1.5), (2.5, 1.5)], [RETURN_GROUND, RETURN_OBSTACLE],
+                  (0.5, 1.5), (3, 6))
+    assert grid[1, 2] == OCCUPIED and grid[1, 5] == FREE
+    # endpoint at the origin: nothing crossed, the endpoint cell occupied
+    grid = _trace([(0.5, 1.5)], [RETURN_OBSTACLE], (0.5, 1.5), (3, 6))
+    assert _cells(grid, OCCUPIED) == {(1, 0)} and _cells(grid, FREE) == set()
+
+
+# ----------------------------------------------------------- local ground
+def test_slope_limited_envelope_hand_computed():
+    low = np.full((1, 5), np.inf)
+    low[0, 0] = 0.0
+    low[0, 4] = 1.0
+    g = slope_limited_envelope(low, 1.0, 0.1)
+    np.testing.assert_allclose(g[0], [0.0, 0.1, 0.2, 0.3, 0.4])
+    low = np.full((3, 3), np.inf)
+    low[1, 1] = -1.0
+    g = slope_limited_envelope(low, 2.0, 0.5)
+    np.testing.assert_allclose(g, [[-1 + math.sqrt(2), 0, -1 + math.sqrt(2)],
+                                   [0, -1, 0],
+                                   [-1 + math.sqrt(2), 0, -1 + math.sqrt(2)]])
+    g = lowest_return_ground(np.array([0.5, 0.7, 9.0]), np.array([0.5, 0.2,
+                                                                  9.0]),
+                             np.array([3.0, 2.0, -9.0]),
+                             np.array([True, True, False]), 0.0, 0.0, 1.0, 1,
+                             2, 0.0)
+    np.testing.assert_allclose(g, [[2.0, 2.0]])
+
+
+def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
+    # Road rising 4 % forward plus a 1 m tall box at y = 10.
+    rng = np.random.default_rng(0)
+    xy = rng.uniform((-14, -29), (14, 29), (6000, 2))
+    z = -1.84 + 0.04 * xy[:, 1]
+    box = np.stack(np.meshgrid(np.linspace(-1, 1, 9), [10.0],
+                               np.linspace(0.1, 1.0, 6)), -1).reshape(-1, 3)
+    box[:, 2] += -1.84 + 0.4
+    pts = np.concatenate([np.c_[xy, z], box])
+    grid = build_evidence_map(pts, PCR, (100, 100))
+    rows, cols = np.nonzero(grid == OCCUPIED)
+    y = -30 + (rows + 0.5) * 0.6
+    x = -15 + (cols + 0.5) * 0.3
+    assert len(rows) > 0
+    assert np.all(np.abs(y - 10.0) < 0.6) and np.all(np.abs(x) < 1.2)
+    # a fixed threshold (ground at -1.84 m everywhere) would paint the road
+    _, _, codes, _ = classify_returns(pts, PCR, (100, 100),
+                                      ground_max_slope=0.0, ground_cell=100)
+    assert (codes[:6000] == RETURN_OBSTACLE).sum() > 1000
+
+
+def test_valid_return_rules():
+    pts = np.array([
+        [0.5, 0.5, -0.3],  # roof: within min_range
+        [0.0, 2.4, -1.0],  # bonnet: inside self_box, beyond min_range
+        [5.0, 5.0, -1.8],  # ground
+        [5.2, 5.2, -1.2],  # obstacle (0.6 m above the ground next to it)
+        [5.4, 5.4, 1.0],  # 2.8 m up: overhang, dropped
+        [np.nan, 1.0, 0.0],
+        [np.inf, 1.0, 0.0],
+    ])
+    _, _, codes, _ = classify_returns(pts, PCR, (100, 100))
+    assert codes.tolist() == [
+        RETURN_SKIP, RETURN_SKIP, RETURN_GROUND, RETURN_OBSTACLE, RETURN_SKIP,
+        RETURN_SKIP, RETURN_SKIP
+    ]
+
+
+# --------------------------------------------------------------- bad input
+@pytest.mark.parametrize('pts', [
+    np.zeros((0, 5), np.float32),
+    np.zeros((0, ), np.float32),
+    np.array([[0.1, 0.2, -0.2, 0, 0], [0.0, 0.0, 0.0, 0, 0]], np.float32),
+    np.array([[np.nan, 3.0, -1.8], [np.inf, 5.0, -1.0], [4.0, -np.inf, 0]]),
+])
+def test_bad_input_gives_all_unknown(pts):
+    for hw in [(100, 100), (7, 13)]:
+        grid = build_evidence_map(pts, PCR, hw)
+        assert grid.shape == hw and grid.dtype == np.uint8
+        assert (grid == UNKNOWN).all()
+
+
+def test_argument_errors():
+    with pytest.raises(ValueError, match='points_xyz'):
+        build_evidence_map(np.zeros((4, 2)), PCR, (10, 10))
+    with pytest.raises(ValueError, match='point_cloud_range'):
+        build_evidence_map(np.zeros((1, 3)), (0, 0, 1), (10, 10))
+    with pytest.raises(ValueError, match='bev_hw'):
+        build_evidence_map(np.zeros((1, 3)), PCR, (0, 10))

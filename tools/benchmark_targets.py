@@ -1,0 +1,317 @@
+"""Benchmark the PAVER target step on the real nuScenes sweep, on one core.
+
+Measures (median of many repeats after warm-up, milliseconds):
+
+- the evidence map (numba kernel, ``build_evidence_map``) at 100 x 100 and
+  200 x 200;
+- a straightforward numpy baseline of the same map in the same run: the same
+  valid-return and local-ground rules in vectorised numpy, rays marked by
+  sampling every half of the smaller cell side (clipped to the grid) instead
+  of the exact traversal; the ratio baseline / kernel;
+- the whole per-sample target step as the data pipeline runs it
+  (``LidarEvidenceTransform`` + ``ActionSampler`` + ``PaverActionTargets``
+  on a results dict whose points are loaded);
+- the first-call JIT cost, separately: compiling into an empty numba cache
+  (a fresh subprocess) and loading the on-disk cache in this process.
+
+Usage (from the project root)::
+
+    .venv/bin/python tools/benchmark_targets.py [--repeats 300] [--cpu 0]
+
+Goals (issue 3): evidence map <= 2 ms at 100 x 100 and <= 5 ms at 200 x 200
+on one core, >= 50x the numpy baseline.
+"""
+import os
+
+# One core, one thread: set before numpy / numba are imported.
+for _var in ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS',
+             'NUMBA_NUM_THREADS'):
+    os.environ.setdefault(_var, '1')
+
+import argparse  # noqa: E402
+import glob  # noqa: E402
+import json  # noqa: E402
+import os.path as osp  # noqa: E402
+import pickle  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from typing import Callable, Dict, Sequence, Tuple  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+DEFAULT_DATA = osp.join(ROOT, '..', 'shared', 'data', 'nuscenes_demo')
+
+
+def load_sweep(data_dir: str) -> Tuple[np.ndarray, dict]:
+    """The LIDAR_TOP sweep (N, 5) float32 and the info sample of a folder."""
+    paths = glob.glob(osp.join(data_dir, '*LIDAR_TOP*.pcd.bin'))
+    infos = glob.glob(osp.join(data_dir, '*.pkl'))
+    if len(paths) != 1 or not infos:
+        raise FileNotFoundError(f'{data_dir}: expected one *LIDAR_TOP*.pcd.bin '
+                                f'and an info .pkl, found {paths}, {infos}')
+    with open(infos[0], 'rb') as f:
+        info = pickle.load(f)['data_list'][0]
+    return np.fromfile(paths[0], np.float32).reshape(-1, 5), info
+
+
+# ----------------------------------------------------------- numpy baseline
+def _numpy_envelope(lowest: np.ndarray, cell: float,
+                    slope: float) -> np.ndarray:
+    """Slope-limited lower envelope by vectorised relaxation to a fixpoint."""
+    g = lowest.copy()
+    a, b = slope * cell, slope * cell * np.sqrt(2.0)
+    steps = [(0, 1, a), (0, -1, a), (1, 0, a), (-1, 0, a), (1, 1, b),
+             (1, -1, b), (-1, 1, b), (-1, -1, b)]
+    while True:
+        pad = np.pad(g, 1, constant_values=np.inf)
+        new = g
+        for dr, dc, cost in steps:
+            shifted = pad[1 + dr:1 + dr + g.shape[0], 1 + dc:1 + dc + g.shape[1]]
+            new = np.minimum(new, shifted + cost)
+        if np.array_equal(new, g):
+            return g
+        g = new
+
+
+def numpy_evidence_map(points: np.ndarray, bev_hw: Sequence[int],
+                       min_range: float = 2.0,
+                       self_box=(-1.0, -1.8, 1.0, 2.7),
+                       obstacle_height: float = 0.3, max_height: float = 2.0,
+                       ground_cell: float = 1.0, ground_max_slope: float = 0.06,
+                       ground_margin: float = 10.0,
+                       clip_to_grid: bool = True,
+                       chunk: int = 2_000_000) -> np.ndarray:
+    """Same rules as ``build_evidence_map``; rays by sampling (baseline).
+
+    ``clip_to_grid=False`` samples every ray up to its endpoint, however far
+    outside the grid (the literal baseline); True stops where the ray leaves
+    the grid (a stronger baseline).
+    """
+    h, w = bev_hw
+    x_min, y_min, _, x_max, y_max, _ = PCR
+    dx, dy = (x_max - x_min) / w, (y_max - y_min) / h
+    p = points[:, :3].astype(np.float64)
+    finite = np.isfinite(p).all(1)
+    p = np.where(finite[:, None], p, 0.0)
+    usable = finite & (np.hypot(p[:, 0], p[:, 1]) >= min_range)
+    usable &= ~((p[:, 0] >= self_box[0]) & (p[:, 0] <= self_box[2])
+                & (p[:, 1] >= self_box[1]) & (p[:, 1] <= self_box[3]))
+    gx0, gy0 = x_min - ground_margin, y_min - ground_margin
+    gcols = int(np.ceil((x_max - x_min + 2 * ground_margin) / ground_cell))
+    grows = int(np.ceil((y_max - y_min + 2 * ground_margin) / ground_cell))
+    fc = (p[:, 0] - gx0) / ground_cell
+    fr = (p[:, 1] - gy0) / ground_cell
+    on = usable & (fc >= 0) & (fc < gcols) & (fr >= 0) & (fr < grows)
+    lowest = np.full(grows * gcols, np.inf)
+    np.minimum.at(lowest, fr[on].astype(int) * gcols + fc[on].astype(int),
+                  p[on, 2])
+    ground = _numpy_envelope(lowest.reshape(grows, gcols), ground_cell,
+                             ground_max_slope)
+    gi = (np.clip(fr, 0, grows - 1).astype(int),
+          np.clip(fc, 0, gcols - 1).astype(int))
+    height = p[:, 2] - ground[gi]
+    cast = usable & (height <= max_height)
+    obstacle = cast & (height > obstacle_height)
+    q = p[cast]
+    grid = np.zeros((h, w), np.uint8)
+    # Sample each ray every half of the smaller cell side up to where it
+    # leaves the grid (or its endpoint).
+    step = 0.5 * min(dx, dy)
+    length = np.hypot(q[:, 0], q[:, 1])
+    with np.errstate(divide='ignore', invalid='ignore'):
+        tx = np.where(q[:, 0] > 0, x_max / q[:, 0],
+                      np.where(q[:, 0] < 0, x_min / q[:, 0], np.inf))
+        ty = np.where(q[:, 1] > 0, y_max / q[:, 1],
+                      np.where(q[:, 1] < 0, y_min / q[:, 1], np.inf))
+    t_end = np.minimum(1.0, np.minimum(tx, ty)) if clip_to_grid else 1.0
+    n = np.ceil(length * t_end / step).astype(np.int64)
+    num_chunks = int(n.sum() // chunk) + 1  # bounds the sample arrays
+    for rays in np.array_split(np.arange(len(q)), num_chunks):
+        cnt = n[rays]
+        ray = np.repeat(rays, cnt)
+        first = np.cumsum(cnt) - cnt  # index of each ray's first sample
+        k = np.arange(cnt.sum()) - np.repeat(first, cnt)
+        t = k * step / np.maximum(length[ray], 1e-12)
+        c = np.floor((q[ray, 0] * t - x_min) / dx).astype(np.int64)
+        r = np.floor((q[ray, 1] * t - y_min) / dy).astype(np.int64)
+        ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        grid[r[ok], c[ok]] = 1
+    for sel, value in ((cast & ~obstacle, 1), (obstacle, 2)):
+        c = np.floor((p[sel, 0] - x_min) / dx).astype(np.int64)
+        r = np.floor((p[sel, 1] - y_min) / dy).astype(np.int64)
+        ok = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        grid[r[ok], c[ok]] = value
+    return grid
+
+
+# ------------------------------------------------------------------- timing
+def median_ms(fn: Callable[[], object], repeats: int,
+              warmup: int) -> Dict[str, float]:
+    """Wall-clock and thread-CPU milliseconds of ``fn`` (median, p10, p90).
+
+    The CPU time of this thread is what one core spends on the call; on a
+    machine shared with other jobs the wall time also holds waits for the
+    core, so both are reported.
+    """
+    for _ in range(warmup):
+        fn()
+    wall, cpu = [], []
+    for _ in range(repeats):
+        c0 = time.thread_time()
+        t0 = time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
+    wall_ms, cpu_ms = np.array(wall) * 1e3, np.array(cpu) * 1e3
+    return dict(median=float(np.median(wall_ms)),
+                p10=float(np.percentile(wall_ms, 10)),
+                p90=float(np.percentile(wall_ms, 90)),
+                cpu=float(np.median(cpu_ms)), n=repeats)
+
+
+_COLD = r'''
+import json, sys, time
+import numpy as np
+sys.path.insert(0, {root!r})
+t0 = time.perf_counter()
+from projects.paver.ops.evidence_map import build_evidence_map
+t1 = time.perf_counter()
+pts = np.fromfile({path!r}, np.float32).reshape(-1, 5)
+build_evidence_map(pts, {pcr!r}, (100, 100))
+t2 = time.perf_counter()
+build_evidence_map(pts, {pcr!r}, (100, 100))
+t3 = time.perf_counter()
+print(json.dumps(dict(import_s=t1 - t0, first_s=t2 - t1, second_s=t3 - t2)))
+'''
+
+
+def cold_jit_cost(sweep_path: str, cache_dir: str = None) -> dict:
+    """First-call cost in a fresh interpreter (empty cache unless given)."""
+    env = dict(os.environ)
+    tmp = None
+    if cache_dir is None:
+        tmp = tempfile.mkdtemp(prefix='paver_numba_cache_')
+        cache_dir = tmp
+    env['NUMBA_CACHE_DIR'] = cache_dir
+    code = _COLD.format(root=ROOT, path=sweep_path, pcr=PCR)
+    out = subprocess.run([sys.executable, '-c', code], env=env, check=True,
+                         capture_output=True, text=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--data-dir', default=DEFAULT_DATA)
+    parser.add_argument('--repeats', type=int, default=300)
+    parser.add_argument('--baseline-repeats', type=int, default=15)
+    parser.add_argument('--warmup', type=int, default=5)
+    parser.add_argument('--speed', type=float, default=7.5,
+                        help='ego speed for the ActionSampler, m/s')
+    parser.add_argument('--cpu', type=int, default=None,
+                        help='pin the process to this core (default: not '
+                        'pinned; every step is single-threaded anyway)')
+    parser.add_argument('--skip-cold', action='store_true',
+                        help='do not measure the empty-cache compile')
+    args = parser.parse_args()
+
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
+    where = 'not pinned' if args.cpu is None else f'pinned to cpu {args.cpu}'
+
+    sweep, info = load_sweep(args.data_dir)
+    sweep_path = glob.glob(osp.join(args.data_dir, '*LIDAR_TOP*.pcd.bin'))[0]
+
+    cold = None if args.skip_cold else cold_jit_cost(sweep_path)
+    t0 = time.perf_counter()
+    from projects.paver.ops.evidence_map import build_evidence_map
+    t_import = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    build_evidence_map(sweep, PCR, (100, 100))
+    t_first = time.perf_counter() - t0
+
+    import projects.paver  # noqa: F401  (registers the transforms)
+    from projects.paver.datasets.transforms import (ActionSampler,
+                                                    LidarEvidenceTransform,
+                                                    PaverActionTargets)
+    from mmdet3d.structures.points import LiDARPoints
+    import torch
+    points = LiDARPoints(torch.from_numpy(sweep), points_dim=5)
+
+    rows = []
+    for hw in ((100, 100), (200, 200)):
+        kernel = median_ms(lambda: build_evidence_map(sweep, PCR, hw),
+                           args.repeats, args.warmup)
+        base = median_ms(lambda: numpy_evidence_map(sweep, hw),
+                         args.baseline_repeats, 1)
+        full = median_ms(
+            lambda: numpy_evidence_map(sweep, hw, clip_to_grid=False),
+            args.baseline_repeats, 1)
+        exact = build_evidence_map(sweep, PCR, hw)
+        agree = float((numpy_evidence_map(sweep, hw) == exact).mean())
+        steps = [
+            LidarEvidenceTransform(bev_hw=hw),
+            ActionSampler(),
+            PaverActionTargets()
+        ]
+
+        def target_step():
+            results = dict(points=points, token=info['token'],
+                           ego_speed=args.speed,
+                           lidar2ego=np.array(
+                               info['lidar_points']['lidar2ego']))
+            for t in steps:
+                results = t(results)
+            return results
+
+        step = median_ms(target_step, args.repeats, args.warmup)
+        rows.append((hw, kernel, base, agree, step, full))
+
+    print(f'# PAVER target benchmark: {len(sweep)} points, single thread '
+          f'({where}), numba threads 1, load average '
+          f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores')
+    print(f'# {args.repeats} repeats (baseline {args.baseline_repeats}) after '
+          f'{args.warmup} warm-up calls; milliseconds: wall median [p10, '
+          f'p90] / thread-CPU median')
+    print('| step | 100 x 100 | 200 x 200 | goal |')
+    print('|---|---|---|---|')
+
+    def fmt(d):
+        return (f"{d['median']:.2f} [{d['p10']:.2f}, {d['p90']:.2f}] / "
+                f"{d['cpu']:.2f}")
+
+    print('| evidence map, numba kernel | ' +
+          ' | '.join(fmt(r[1]) for r in rows) + ' | <= 2 / <= 5 ms |')
+    print('| numpy sampling baseline, rays clipped to the grid | ' +
+          ' | '.join(fmt(r[2]) for r in rows) + ' | |')
+    print('| ratio clipped baseline / kernel (wall / CPU medians) | ' +
+          ' | '.join(f"{r[2]['median'] / r[1]['median']:.0f}x / "
+                     f"{r[2]['cpu'] / r[1]['cpu']:.0f}x"
+                     for r in rows) + ' | >= 50x |')
+    print('| numpy sampling baseline, full rays to every endpoint | ' +
+          ' | '.join(fmt(r[5]) for r in rows) + ' | |')
+    print('| ratio full-ray baseline / kernel (wall / CPU medians) | ' +
+          ' | '.join(f"{r[5]['median'] / r[1]['median']:.0f}x / "
+                     f"{r[5]['cpu'] / r[1]['cpu']:.0f}x"
+                     for r in rows) + ' | >= 50x |')
+    print('| cells where the clipped baseline equals the exact map | ' +
+          ' | '.join(f'{100 * r[3]:.2f} %' for r in rows) + ' | |')
+    print('| whole target step (evidence + ActionSampler + '
+          'PaverActionTargets) | ' + ' | '.join(fmt(r[4]) for r in rows) +
+          ' | |')
+    print(f'# first call in this process (numba cache on disk): '
+          f'{1e3 * t_first:.1f} ms (import {1e3 * t_import:.0f} ms)')
+    if cold is not None:
+        print(f"# first call with an empty numba cache (fresh process, JIT "
+              f"compile): {cold['first_s']:.2f} s; second call "
+              f"{1e3 * cold['second_s']:.2f} ms")
+
+
+if __name__ == '__main__':
+    main()
