@@ -1,1 +1,2 @@
 """PAVER evaluation."""
+from .paver_metric import PaverMetric  # noqa: F401

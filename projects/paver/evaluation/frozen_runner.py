@@ -1,0 +1,167 @@
+"""Run a frozen PAVER model over a dataset split for the analysis tools
+(``tools/analysis/frozen_interventions.py``, ``tools/analysis/evidence_probes.py``).
+
+The model is used only through its public pieces: ``data_preprocessor``,
+``extract_feat`` (BEV features F (B, C, H, W)) and ``paver_head`` (the
+``PaverHead`` forward).
+"""
+import logging
+import os.path as osp
+from typing import Dict, Iterator, List, Optional, Sequence, Tuple
+
+import torch
+from mmengine.config import Config
+from mmengine.dataset import pseudo_collate
+from mmengine.logging import MMLogger, print_log
+from torch import Tensor, nn
+
+HEAD_KEYS = ('centers', 'states', 'corridor_mask', 'risk', 'unknown', 'valid')
+
+
+def prepare_config(config: str, cfg_options: Optional[dict] = None) -> Config:
+    """Load a config, apply overrides, import its ``custom_imports`` and set
+    the default registry scope (as mmengine's Runner would)."""
+    from mmengine.registry import init_default_scope
+    from mmengine.utils import import_modules_from_strings
+    if not osp.isfile(config):
+        raise FileNotFoundError(f'config not found: {config}')
+    cfg = Config.fromfile(config)
+    if cfg_options:
+        cfg.merge_from_dict(cfg_options)
+    if cfg.get('custom_imports'):
+        import_modules_from_strings(**cfg.custom_imports)
+    init_default_scope(cfg.get('default_scope', 'mmdet3d'))
+    return cfg
+
+
+def build_frozen_model(cfg: Config, checkpoint: str, device: str = 'cpu',
+                       seed: int = 0,
+                       require_prefixes: Sequence[str] = ()) -> nn.Module:
+    """Build ``cfg.model`` in eval mode with gradients off.
+
+    Args:
+        cfg (Config): Config with ``model``.
+        checkpoint (str): Checkpoint path (loaded non-strictly; mmengine
+            logs missing and unexpected keys), or ``'random'`` for the
+            config's own initialisation: ``init_weights()`` after seeding
+            torch with ``seed``, i.e. an ImageNet backbone when the config's
+            ``init_cfg`` asks for one (downloaded by mmengine), random
+            weights with ``init_cfg=None``.
+        device (str): Torch device.
+        seed (int): Seed of the random initialisation.
+        require_prefixes (Sequence[str]): State-dict prefixes the checkpoint
+            must provide (e.g. ``('paver_head.',)``); checked by name.
+
+    Returns:
+        nn.Module: The model, on ``device``, ``eval()``, no grad.
+    """
+    from mmengine.runner import load_checkpoint
+
+    from mmdet3d.registry import MODELS
+    torch.manual_seed(seed)
+    model = MODELS.build(cfg.model)
+    if checkpoint == 'random':
+        # init_weights logs one INFO record per parameter; keep the tool
+        # output readable.
+        logger = MMLogger.get_current_instance()
+        level = logger.level
+        logger.setLevel(logging.WARNING)
+        try:
+            model.init_weights()
+        finally:
+            logger.setLevel(level)
+    else:
+        # No init_weights: the checkpoint overwrites it, and an ImageNet
+        # init_cfg would download weights for nothing.
+        if not osp.isfile(checkpoint):
+            raise FileNotFoundError(f'checkpoint not found: {checkpoint}')
+        ckpt = load_checkpoint(model, checkpoint, map_location='cpu',
+                               strict=False, logger='current')
+        state = ckpt.get('state_dict', ckpt)
+        for prefix in require_prefixes:
+            if not any(k.startswith(prefix) for k in state):
+                raise KeyError(f'{checkpoint}: no "{prefix}*" weights in the '
+                               'checkpoint (an exported encoder has no PAVER '
+                               'head; use a pretraining checkpoint)')
+    model.to(device).eval()
+    for p in model.parameters():
+        p.requires_grad_(False)
+    return model
+
+
+def build_split(cfg: Config, split: str = 'val'):
+    """The dataset of ``cfg.{split}_dataloader``."""
+    from mmdet3d.registry import DATASETS
+    key = f'{split}_dataloader'
+    if key not in cfg:
+        raise KeyError(f'config has no {key} (splits: train, val, test)')
+    return DATASETS.build(cfg[key].dataset)
+
+
+def scene_tokens_of(dataset) -> List[str]:
+    """``scene_token`` of every sample, without running the pipeline."""
+    tokens = []
+    for i in range(len(dataset)):
+        info = dataset.get_data_info(i)
+        tokens.append(str(info.get('scene_token', '')))
+    return tokens
+
+
+def iterate_batches(dataset, indices: Sequence[int], batch_size: int = 1,
+                    num_workers: int = 0, progress: bool = True
+                    ) -> Iterator[Tuple[List[int], dict]]:
+    """Yield ``(dataset indices, collated batch)`` in the order of
+    ``indices``, with a progress bar."""
+    from mmengine.utils import ProgressBar
+    from torch.utils.data import DataLoader, Subset
+    indices = [int(i) for i in indices]
+    loader = DataLoader(Subset(dataset, indices), batch_size=batch_size,
+                        shuffle=False, num_workers=num_workers,
+                        collate_fn=pseudo_collate)
+    bar = ProgressBar(len(indices)) if progress and indices else None
+    start = 0
+    for batch in loader:
+        num = len(batch['data_samples'])
+        yield indices[start:start + num], batch
+        start += num
+        if bar is not None:
+            for _ in range(num):
+                bar.update()
+    if bar is not None:
+        print_log('', logger='current')
+
+
+def forward_bev(model: nn.Module, batch: dict) -> Tuple[Tensor, list]:
+    """Preprocess a collated batch and compute the BEV features.
+
+    Returns:
+        tuple: F (B, C, H, W) and the preprocessed data samples.
+    """
+    with torch.no_grad():
+        data = model.data_preprocessor(batch, False)
+        samples = data['data_samples']
+        bev = model.extract_feat(data['inputs'], [s.metainfo for s in samples])
+    return bev, samples
+
+
+def stack_gt(samples: Sequence, device: torch.device,
+             keys: Sequence[str] = HEAD_KEYS) -> Dict[str, Tensor]:
+    """Stack ``gt_paver`` fields of a batch to (B, ...) tensors on ``device``.
+
+    Raises:
+        KeyError: naming the sample and the missing field.
+    """
+    out = {}
+    for key in keys:
+        values = []
+        for i, sample in enumerate(samples):
+            gt = sample.get('gt_paver') if hasattr(sample, 'get') else None
+            if gt is None or key not in gt:
+                raise KeyError(f'data sample {i} has no gt_paver.{key} (packed '
+                               'by PaverPack3DInputs after PaverActionTargets)')
+            values.append(torch.as_tensor(gt.get(key)))
+        out[key] = torch.stack(values).to(device)
+    for key in ('valid', 'corridor_mask'):
+        if key in out:
+            out[key] = out[key].bool()
+    return out

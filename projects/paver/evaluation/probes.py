@@ -1,0 +1,238 @@
+"""Frozen linear probes of the LiDAR evidence class (Unknown / Free /
+Occupied) from BEV features, per region around the action corridor.
+
+Regions of a sample (all (H, W) bool, disjoint, covering the grid):
+
+- ``corridor``: the corridor mask M (cells of the in-range lateral queries);
+- ``ring``: cells within ``ring_radius`` cells (Euclidean distance in cell
+  units, i.e. rows and columns count alike although cells are not square)
+  of the corridor, corridor excluded;
+- ``off``: everything else.
+
+A probe is a multinomial logistic regression on standardised features,
+fitted on the cells of one region from training samples and scored by
+macro one-vs-rest ROC-AUC on held-out samples. Train and test are split by
+scene (samples of a scene are near-duplicates), by sample when the split has
+a single scene, and by cell when it has a single sample.
+"""
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy import ndimage
+
+from ..ops.evidence_map import FREE, OCCUPIED, UNKNOWN
+from .stats import macro_ovr_auroc
+
+REGIONS = ('corridor', 'ring', 'off')
+REGION_LABELS = dict(corridor='Action corridor', ring='Adjacent ring',
+                     off='Off-corridor')
+CLASSES = (UNKNOWN, FREE, OCCUPIED)
+CLASS_NAMES = {UNKNOWN: 'unknown', FREE: 'free', OCCUPIED: 'occupied'}
+
+
+def region_masks(corridor_mask: np.ndarray,
+                 ring_radius: float = 3.0) -> Dict[str, np.ndarray]:
+    """Split the BEV grid into corridor, adjacent ring and off-corridor.
+
+    Args:
+        corridor_mask (np.ndarray): M, bool (H, W), rows y, cols x.
+        ring_radius (float): Ring width in cells (> 0).
+
+    Returns:
+        dict[str, np.ndarray]: ``corridor``, ``ring``, ``off``, bool (H, W).
+    """
+    corridor = np.asarray(corridor_mask, dtype=bool)
+    if corridor.ndim != 2:
+        raise ValueError(f'region_masks: corridor_mask must be (H, W), got '
+                         f'shape {corridor.shape}')
+    if ring_radius <= 0:
+        raise ValueError(f'region_masks: ring_radius must be > 0 cells, got '
+                         f'{ring_radius}')
+    if not corridor.any():
+        ring = np.zeros_like(corridor)
+    else:
+        # Distance of every cell to the nearest corridor cell, in cells.
+        dist = ndimage.distance_transform_edt(~corridor)
+        ring = (dist <= ring_radius) & ~corridor
+    return dict(corridor=corridor, ring=ring, off=~(corridor | ring))
+
+
+def select_cells(regions: Dict[str, np.ndarray], max_cells: int,
+                 rng: np.random.Generator) -> Dict[str, np.ndarray]:
+    """At most ``max_cells`` random cells per region (flat ``row * W + col``).
+
+    The choice depends only on the masks and ``rng``, so two models probed
+    on the same samples see the same cells.
+    """
+    out = {}
+    for name in REGIONS:
+        idx = np.flatnonzero(regions[name].reshape(-1))
+        if idx.size > max_cells:
+            idx = np.sort(rng.choice(idx, size=max_cells, replace=False))
+        out[name] = idx
+    return out
+
+
+class ProbeDataset:
+    """Cell features, evidence labels and the sample / scene of each cell,
+    per region.
+
+    Args:
+        regions (Sequence[str]): Region names to collect.
+    """
+
+    def __init__(self, regions: Sequence[str] = REGIONS) -> None:
+        self.regions = tuple(regions)
+        self._x: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
+        self._y: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
+        self._sample: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
+        self._scene: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
+
+    def add(self, features: np.ndarray, evidence_map: np.ndarray,
+            cells: Dict[str, np.ndarray], sample_id: int, scene: str) -> None:
+        """Add the chosen cells of one sample.
+
+        Args:
+            features (np.ndarray): F of one sample, (C, H, W).
+            evidence_map (np.ndarray): uint8 (H, W) in {UNKNOWN, FREE,
+                OCCUPIED}.
+            cells (dict[str, np.ndarray]): Flat cell indices per region, from
+                :func:`select_cells`.
+            sample_id (int): Sample index. scene (str): Scene token.
+        """
+        features = np.asarray(features)
+        evidence_map = np.asarray(evidence_map)
+        if features.ndim != 3 or features.shape[1:] != evidence_map.shape:
+            raise ValueError(
+                f'ProbeDataset.add: features {features.shape} must be (C, H, '
+                f'W) with (H, W) = evidence_map {evidence_map.shape}')
+        flat = features.reshape(features.shape[0], -1)
+        labels = evidence_map.reshape(-1)
+        for name in self.regions:
+            idx = cells[name]
+            self._x[name].append(flat[:, idx].T.astype(np.float32))
+            self._y[name].append(labels[idx].astype(np.int64))
+            self._sample[name].append(np.full(idx.size, sample_id))
+            self._scene[name].append(np.full(idx.size, scene, dtype=object))
+
+    def arrays(self, region: str) -> Tuple[np.ndarray, ...]:
+        """``(X (N, C) float32, y (N,) int64, sample (N,), scene (N,))``."""
+        if not self._x[region]:
+            return (np.zeros((0, 0), np.float32), np.zeros(0, np.int64),
+                    np.zeros(0, np.int64), np.zeros(0, dtype=object))
+        return (np.concatenate(self._x[region]),
+                np.concatenate(self._y[region]),
+                np.concatenate(self._sample[region]),
+                np.concatenate(self._scene[region]))
+
+
+def split_train_test(samples: np.ndarray, scenes: np.ndarray,
+                     test_fraction: float = 0.3,
+                     seed: int = 0) -> Tuple[np.ndarray, str]:
+    """Boolean test mask over cells, holding out whole scenes if possible.
+
+    Args:
+        samples (np.ndarray): Sample id per cell, (N,).
+        scenes (np.ndarray): Scene token per cell, (N,).
+        test_fraction (float): Share of units (scenes, samples or cells)
+            held out, in (0, 1).
+        seed (int): Seed of the split.
+
+    Returns:
+        tuple: (test mask bool (N,), unit name 'scene' | 'sample' | 'cell').
+    """
+    if not 0 < test_fraction < 1:
+        raise ValueError(f'test_fraction must be in (0, 1), got {test_fraction}')
+    rng = np.random.default_rng(seed)
+    for unit, keys in (('scene', scenes), ('sample', samples)):
+        uniq = np.unique(keys)
+        if uniq.size >= 2:
+            num_test = min(uniq.size - 1,
+                           max(1, int(round(test_fraction * uniq.size))))
+            test_keys = rng.choice(uniq, size=num_test, replace=False)
+            return np.isin(keys, test_keys), unit
+    test = np.zeros(samples.size, dtype=bool)
+    num_test = int(round(test_fraction * samples.size))
+    test[rng.permutation(samples.size)[:num_test]] = True
+    return test, 'cell'
+
+
+def fit_probe(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray,
+              y_test: np.ndarray, c_reg: float = 1.0, max_iter: int = 500,
+              seed: int = 0) -> dict:
+    """Fit a linear probe and score it on held-out cells.
+
+    Args:
+        x_train (np.ndarray): (N_train, C). y_train (np.ndarray): (N_train,).
+        x_test (np.ndarray): (N_test, C). y_test (np.ndarray): (N_test,).
+        c_reg (float): Inverse L2 strength of ``LogisticRegression``.
+        max_iter (int): Solver iterations.
+        seed (int): Solver seed.
+
+    Returns:
+        dict: ``macro_auroc`` (float, ``nan`` when no class is scorable),
+        ``per_class`` ({class: AUROC}), ``num_train``, ``num_test``. A class
+        missing from the training cells gets no probe score and AUROC
+        ``nan``; fewer than two training classes give ``nan`` throughout.
+    """
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import StandardScaler
+
+    nan = float('nan')
+    out = dict(macro_auroc=nan, per_class={c: nan for c in CLASSES},
+               num_train=int(y_train.size), num_test=int(y_test.size))
+    train_classes = np.unique(y_train)
+    if train_classes.size < 2 or y_test.size == 0:
+        return out
+    scaler = StandardScaler().fit(x_train)
+    clf = LogisticRegression(C=c_reg, max_iter=max_iter, random_state=seed)
+    clf.fit(scaler.transform(x_train), y_train)
+    proba = clf.predict_proba(scaler.transform(x_test))  # (N_test, n_cls)
+    classes = [int(c) for c in clf.classes_]
+    macro, per_class = macro_ovr_auroc(y_test, proba, classes)
+    out['macro_auroc'] = macro
+    out['per_class'].update(per_class)
+    return out
+
+
+def probe_regions(data: ProbeDataset, test_fraction: float = 0.3,
+                  seed: int = 0, c_reg: float = 1.0,
+                  max_iter: int = 500) -> Dict[str, dict]:
+    """:func:`fit_probe` for every region of ``data`` (one probe per region).
+
+    Returns:
+        dict: region -> fit_probe dict plus ``split`` (the held-out unit) and
+        ``class_counts`` ({class: cells}).
+    """
+    results = {}
+    for region in data.regions:
+        x, y, samples, scenes = data.arrays(region)
+        test, unit = split_train_test(samples, scenes, test_fraction, seed)
+        res = fit_probe(x[~test], y[~test], x[test], y[test], c_reg=c_reg,
+                        max_iter=max_iter, seed=seed)
+        res['split'] = unit
+        res['class_counts'] = {c: int((y == c).sum()) for c in CLASSES}
+        results[region] = res
+    return results
+
+
+def format_probe_table(results: Dict[str, Dict[str, dict]],
+                       ring_radius: Optional[float] = None) -> str:
+    """Regions as rows, one macro-AUROC column per model, then the cell
+    counts per class (``results``: model name -> region -> probe dict)."""
+    names = list(results)
+    first = results[names[0]]
+    title = 'Frozen linear probes of Unknown / Free / Occupied (macro ROC-AUC)'
+    if ring_radius is not None:
+        title += f', ring radius {ring_radius:g} cells'
+    header = f"{'Region':<18}" + ''.join(f'{n[:20]:>22}' for n in names) + \
+        f"{'cells U/F/O':>22}{'split':>8}"
+    lines = [title, header, '-' * len(header)]
+    for region, res in first.items():
+        counts = res['class_counts']
+        aucs = ''.join(f"{results[n][region]['macro_auroc']:>22.4f}"
+                       for n in names)
+        count_str = '/'.join(str(counts[c]) for c in CLASSES)
+        lines.append(f'{REGION_LABELS.get(region, region):<18}{aucs}'
+                     f'{count_str:>22}{res["split"]:>8}')
+    return '\n'.join(lines)
