@@ -9,9 +9,10 @@ _base_ = ['./paver_vad-tiny_4xb4-cosine-20e_nus.py']
 _pc_range_ = [-15.0, -30.0, -2.0, 15.0, 30.0, 2.0]
 _bev_size_ = (100, 100)
 _target_steps_ = [
-    # stride 4: ~80k points per 1600 x 900 camera, ~0.5 M per sample.
+    # stride 8: every 8th pixel row and column, ~20k points per 1600 x 900
+    # camera, ~120k per sample (~0.1 s per sample with the PNG decoding).
     dict(type='PaverPseudoLidarFromDepth', depth_suffix='.depth.png',
-         depth_scale=0.001, stride=4),
+         depth_scale=0.001, stride=8),
     # Rays start at the LiDAR origin; the cameras sit within ~1 m of it.
     dict(type='LidarEvidenceTransform', point_cloud_range=_pc_range_,
          bev_hw=_bev_size_),

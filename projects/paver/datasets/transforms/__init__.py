@@ -4,8 +4,9 @@ from .lidar_evidence_transform import LidarEvidenceTransform
 from .paver_action_targets import PaverActionTargets
 from .paver_multi_view_scale_pad import PaverMultiViewScalePad
 from .paver_pack_3d_inputs import PaverPack3DInputs
+from .paver_pseudo_lidar_from_depth import PaverPseudoLidarFromDepth
 
 __all__ = [
     'ActionSampler', 'LidarEvidenceTransform', 'PaverActionTargets',
-    'PaverMultiViewScalePad', 'PaverPack3DInputs'
+    'PaverMultiViewScalePad', 'PaverPack3DInputs', 'PaverPseudoLidarFromDepth'
 ]

@@ -1,0 +1,255 @@
+"""tools/analysis/audit_targets.py and its statistics: hand-built targets,
+edge cases, and the audit of the demo scene against counts taken directly
+from the packed targets of the full pipeline."""
+import contextlib
+import importlib.util
+import io
+import json
+import os.path as osp
+
+import cv2
+import numpy as np
+import pytest
+from mmengine.config import Config
+
+from projects.paver.evaluation.target_audit import (NOMINAL_LIDAR2EGO,
+                                                    TargetAudit,
+                                                    forward_cell_mask,
+                                                    histogram_edges,
+                                                    sample_target_stats)
+
+PROJECT_ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver', 'paver_vad-tiny_4xb4-cosine-20e_nus.py')
+PSEUDO_CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver',
+                         'paver_vad-tiny-pseudo-lidar_4xb4-cosine-20e_nus.py')
+PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+
+
+def _load(name: str, path: str):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+audit_tool = _load('paver_tools_audit_targets',
+                   osp.join(PROJECT_ROOT, 'tools', 'analysis', 'audit_targets.py'))
+
+
+def _sample(risk, unknown, valid, corridor_cells=(), speed=5.0, source='can_bus', **extra):
+    corridor = np.zeros((100, 100), bool)
+    for r, c in corridor_cells:
+        corridor[r, c] = True
+    return dict(corridor_mask=corridor, risk_target=np.asarray(risk, np.float32),
+                unknown_target=np.asarray(unknown, np.float32),
+                target_valid=np.asarray(valid, bool), ego_speed=speed,
+                speed_source=source, **extra)
+
+
+def test_histogram_edges_centre_the_target_values():
+    edges = histogram_edges(11)
+    np.testing.assert_allclose(edges[[0, 1, -1]], [-0.05, 0.05, 1.05])
+    # Every ratio n / |V| with |V| <= 5, in float32, lands in the bin of its
+    # nearest tenth, halves (1/4, 3/4) rounded up.
+    values = np.array([n / v for v in range(1, 6) for n in range(v + 1)], np.float32)
+    bins = np.digitize(values, edges) - 1
+    np.testing.assert_array_equal(bins, np.floor(values.astype(np.float64) * 10 + 0.5))
+    with pytest.raises(ValueError, match='num_bins'):
+        histogram_edges(1)
+
+
+def test_forward_mask_follows_lidar2ego():
+    # Nominal rotation: ego x = LiDAR y, rows 50.. (y > 0) are ahead.
+    fwd = forward_cell_mask(PCR, (100, 100))
+    assert fwd[50:].all() and not fwd[:50].any()
+    # The real mount is 0.94 m ahead of the rear axle: ego x = y + 0.94, so
+    # row 48 (centre y = -0.9 m) is ahead too, row 47 (-1.5 m) is not.
+    l2e = NOMINAL_LIDAR2EGO.copy()
+    l2e[0, 3] = 0.94
+    fwd = forward_cell_mask(PCR, (100, 100), l2e)
+    assert fwd[48:].all() and not fwd[:48].any()
+    with pytest.raises(ValueError, match=r'\(4, 4\)'):
+        forward_cell_mask(PCR, (100, 100), np.eye(3))
+
+
+def test_sample_stats_by_hand():
+    risk = [[0.0, 0.2, 1.0], [0.6, 0.0, 0.0]]
+    unknown = [[0.0, 0.0, 0.4], [0.2, 1.0, 0.9]]
+    valid = [[True, True, True], [True, False, False]]
+    evidence = np.zeros((100, 100), np.uint8)
+    evidence[:10] = 1
+    evidence[0, :5] = 2
+    s = sample_target_stats(_sample(risk, unknown, valid, [(60, 50), (61, 50), (10, 3)],
+                                    evidence_map=evidence), PCR)
+    assert (s['num_cells'], s['corridor_cells'], s['forward_cells']) == (10000, 3, 2)
+    assert (s['num_entries'], s['num_valid']) == (6, 4)
+    # Valid risk: 0, 0.2, 1, 0.6; valid unknown: 0, 0, 0.4, 0.2 (the invalid
+    # 1.0 and 0.9 never count).
+    np.testing.assert_array_equal(s['risk_hist'], [1, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1])
+    np.testing.assert_array_equal(s['unknown_hist'], [2, 0, 1, 0, 1, 0, 0, 0, 0, 0, 0])
+    assert (s['risk_pos'], s['unknown_pos']) == (3, 2)
+    assert s['risk_sum'] == pytest.approx(1.8) and s['unknown_sum'] == pytest.approx(0.6)
+    assert s['evidence_cells'] == dict(unknown=9000, free=995, occupied=5)
+
+
+def test_audit_summary_table_and_figures(tmp_path):
+    audit = TargetAudit(PCR)
+    audit.add(_sample([[0.0, 0.2]], [[0.0, 0.0]], [[True, True]], [(60, 50), (61, 50)]),
+              time_s=0.5, step_times={'A': 0.4})
+    audit.add(_sample([[1.0, 0.0]], [[0.4, 0.0]], [[True, False]], [(60, 50), (20, 50)],
+                      speed=7.0, source='ego_pose'), time_s=0.02, step_times={'A': 0.01})
+    audit.add(_sample([[0.0, 0.0]], [[0.0, 0.0]], [[False, False]], (), speed=None,
+                      source='default'), time_s=0.04, step_times={'A': 0.03})
+    m = audit.summary()
+    assert m['num_samples'] == 3 and m['bev_hw'] == [100, 100]
+    assert m['coverage_pct'] == pytest.approx(100 * 4 / 30000)
+    assert (m['coverage_pct_min'], m['coverage_pct_max']) == (0.0, pytest.approx(0.02))
+    assert m['forward_share_pct'] == pytest.approx(75.0)
+    assert (m['num_entries'], m['num_valid']) == (6, 3)
+    assert m['invalid_pct'] == pytest.approx(50.0)
+    assert m['risk_pos_pct'] == pytest.approx(200 / 3)
+    assert m['risk_mean'] == pytest.approx(1.2 / 3)
+    assert m['unknown_hist'][0] == 2 and m['unknown_hist'][4] == 1
+    assert m['speed_sources'] == dict(can_bus=1, default=1, ego_pose=1)
+    assert (m['speed_mean'], m['speed_min'], m['speed_max']) == (6.0, 5.0, 7.0)
+    # The first sample (one-off costs) is kept out of the steady-state time.
+    assert m['time_ms_first'] == pytest.approx(500.0)
+    assert m['time_ms_median'] == pytest.approx(30.0)
+    assert m['step_ms_median'] == dict(A=pytest.approx(20.0))
+    cov = audit.coverage_map()
+    assert cov[60, 50] == pytest.approx(2 / 3) and cov[20, 50] == pytest.approx(1 / 3)
+    table = audit.format_table('T')
+    assert table.startswith('T\n') and '| invalid entries, %' in table and '50.000' in table
+    json.dumps(m)  # plain values only
+    paths = audit.save_figures(str(tmp_path))
+    for path in paths:
+        img = cv2.imread(path)
+        assert img is not None and img.shape[0] > 200 and img.shape[1] > 300
+        assert len(np.unique(img.reshape(-1, 3), axis=0)) > 10
+
+
+def test_audit_edge_cases():
+    audit = TargetAudit(PCR)
+    with pytest.raises(ValueError, match='empty'):
+        audit.summary()
+    with pytest.raises(KeyError, match='corridor_mask'):
+        audit.add(dict(risk_target=np.zeros((2, 2))))
+    with pytest.raises(ValueError, match=r'\(S, T\)'):
+        audit.add(_sample(np.zeros((2, 3)), np.zeros((2, 2)), np.ones((2, 2), bool)))
+    bad = _sample([[np.nan]], [[0.0]], [[True]])
+    with pytest.raises(ValueError, match='non-finite'):
+        audit.add(bad)
+    # Not a single valid entry: counts are zero, means are NaN, no crash.
+    audit.add(_sample(np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2), bool)))
+    m = audit.summary()
+    assert m['num_valid'] == 0 and m['invalid_pct'] == 100.0
+    assert np.isnan(m['risk_mean']) and sum(m['risk_hist']) == 0
+    assert 'nan' in audit.format_table()
+    small = _sample([[0.0]], [[0.0]], [[True]])
+    small['corridor_mask'] = np.zeros((50, 50), bool)
+    with pytest.raises(ValueError, match='shape changed'):
+        audit.add(small)
+
+
+def test_pipeline_selection():
+    cfg = Config.fromfile(CONFIG)
+    kept, dropped = audit_tool.select_steps(cfg.train_dataloader.dataset.pipeline)
+    assert dropped == ['LoadMultiViewImageFromFiles', 'PaverMultiViewScalePad',
+                       'PaverPack3DInputs']
+    assert [s['type'] for s in kept] == ['LoadPointsFromFile', 'LidarEvidenceTransform',
+                                         'ActionSampler', 'PaverActionTargets']
+    with pytest.raises(ValueError, match='split'):
+        audit_tool.split_dataset_cfg(cfg, 'trainval')
+    wrapped = Config(dict(train_dataloader=dict(dataset=dict(
+        type='RepeatDataset', times=2, dataset=dict(type='X', pipeline=[dict(type='A')])))))
+    assert audit_tool.split_dataset_cfg(wrapped, 'train')['type'] == 'X'
+
+
+# ------------------------------------------------------------ the demo scene
+def _demo_options(tmp_path_factory) -> list:
+    from tests.test_datasets.test_transforms.test_paver_pseudo_lidar_from_depth import \
+        demo_with_infos
+    root = demo_with_infos(tmp_path_factory)
+    ann = osp.join(str(tmp_path_factory.getbasetemp()), 'paver_demo_infos',
+                   'vad_nuscenes_infos_temporal_val.pkl')
+    return [f'val_dataloader.dataset.data_root={root}/',
+            f'val_dataloader.dataset.ann_file={ann}']
+
+
+def _run_tool(config: str, out: str, options: list) -> tuple:
+    """The tool's summary and what it printed."""
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        summary = audit_tool.main([config, '--split', 'val', '--out', out,
+                                   '--cfg-options', *options])
+    return summary, buf.getvalue()
+
+
+@pytest.fixture(scope='module')
+def demo_audit(tmp_path_factory) -> tuple:
+    options = _demo_options(tmp_path_factory)
+    out = str(tmp_path_factory.mktemp('audit'))
+    return (*_run_tool(CONFIG, out, options), out, options)
+
+
+def test_audit_of_the_demo_matches_the_packed_targets(demo_audit):
+    from mmdet3d.registry import DATASETS
+    from mmengine.registry import init_default_scope
+    summary, printed, out, options = demo_audit
+    assert 'corridor coverage, % of BEV cells' in printed
+    assert 'LoadMultiViewImageFromFiles' in printed  # named as dropped
+    for name in ('target_histograms.png', 'coverage_heatmap.png'):
+        img = cv2.imread(osp.join(out, name))
+        assert img is not None and len(np.unique(img.reshape(-1, 3), axis=0)) > 10
+    with open(osp.join(out, 'audit_summary.json')) as f:
+        assert json.load(f)['num_valid'] == summary['num_valid']
+
+    # The full pipeline, images and packer included, counted directly.
+    cfg = Config.fromfile(CONFIG)
+    cfg.merge_from_dict(dict(o.split('=', 1) for o in options))
+    init_default_scope('mmdet3d')
+    dataset = DATASETS.build(cfg.val_dataloader.dataset)
+    corridor = valid = fwd = 0
+    risk, unknown, sources = [], [], {}
+    for idx in range(len(dataset)):
+        sample = dataset[idx]['data_samples']
+        gt = sample.gt_paver
+        mask, ok = gt.corridor_mask.numpy(), gt.valid.numpy()
+        corridor += int(mask.sum())
+        valid += int(ok.sum())
+        risk.append(gt.risk.numpy()[ok])
+        unknown.append(gt.unknown.numpy()[ok])
+        rows, cols = np.nonzero(mask)
+        x, y = -15.0 + (cols + 0.5) * 0.3, -30.0 + (rows + 0.5) * 0.6
+        l2e = sample.metainfo['lidar2ego']
+        fwd += int((l2e[0, 0] * x + l2e[0, 1] * y + l2e[0, 3] > 0).sum())
+        src = sample.metainfo['speed_source']
+        sources[src] = sources.get(src, 0) + 1
+    risk, unknown = np.concatenate(risk), np.concatenate(unknown)
+    n = len(dataset)
+    assert summary['num_samples'] == n == 3
+    assert summary['coverage_pct'] == pytest.approx(100 * corridor / (n * 100 * 100))
+    assert summary['forward_share_pct'] == pytest.approx(100 * fwd / corridor)
+    assert summary['num_valid'] == valid and sum(summary['risk_hist']) == valid
+    assert summary['invalid_pct'] == pytest.approx(100 * (1 - valid / summary['num_entries']))
+    assert summary['risk_hist'][0] == int((risk == 0).sum())
+    assert summary['risk_hist'][-1] == int((risk == 1).sum())
+    assert summary['unknown_hist'][0] == int((unknown == 0).sum())
+    assert summary['risk_pos_pct'] == pytest.approx(100 * (risk > 0).mean())
+    assert summary['unknown_mean'] == pytest.approx(unknown.mean(), abs=1e-6)
+    assert summary['speed_sources'] == sources == {'can_bus': 3}
+    # The demo's rollouts: near the paper's 2.66 %, all ahead of the ego.
+    assert 1.0 < summary['coverage_pct'] < 5.0 and summary['forward_share_pct'] == 100.0
+
+
+def test_audit_of_the_pseudo_lidar_variant(demo_audit, tmp_path_factory):
+    """The pseudo-LiDAR config runs the same audit; its corridor (built from
+    the actions only) is the LiDAR one, its evidence comes from depth."""
+    lidar, _, _, options = demo_audit
+    pseudo, printed = _run_tool(PSEUDO_CONFIG, str(tmp_path_factory.mktemp('a_pseudo')),
+                                options)
+    assert 'PaverPseudoLidarFromDepth' in printed
+    assert pseudo['coverage_pct'] == lidar['coverage_pct']
+    assert pseudo['num_valid'] == lidar['num_valid']
+    for code in ('unknown', 'free', 'occupied'):
+        assert abs(pseudo['evidence_pct'][code] - lidar['evidence_pct'][code]) < 3.0, code
