@@ -32,5 +32,5 @@ echo
 echo "PAVER demo done."
 echo "  checkpoint: ${ckpt:-none written}"
 echo "  log:        ${log:-none written}"
-echo "  picture:    ${pic:-none written}"
+echo "  pictures:   ${pic:-none written} (targets), $WORK/paver_vis/ (targets and predictions)"
 echo "  export the encoder for VAD: $PY tools/export_encoder.py ${ckpt:-CKPT} --out $WORK/paver_vad-tiny_encoder.pth --target vad-tiny"

@@ -18,6 +18,10 @@ val_dataloader = dict(
         data_root=data_root, ann_file='vad_nuscenes_infos_temporal_val.pkl'))
 test_dataloader = val_dataloader
 
+# 10x the recipe's lr, so that ten iterations visibly lower the loss (measured
+# on the demo: loss 1.45 -> 0.80, val risk BCE 1.01 -> 0.60 against 5e-5).
+optim_wrapper = dict(optimizer=dict(lr=5e-4))
+
 max_epochs = 1
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
 # The recipe's 500-iteration warmup is longer than the demo: warm up over 2.
@@ -27,5 +31,6 @@ param_scheduler = [
          T_max=max_epochs, eta_min_ratio=1e-3, convert_to_iter_based=True),
 ]
 default_hooks = dict(logger=dict(interval=1))
+custom_hooks = [dict(type='PaverVisualizationHook', interval=10, val_interval=10)]
 log_processor = dict(window_size=1)
 randomness = dict(seed=0)

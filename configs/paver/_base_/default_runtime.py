@@ -13,7 +13,10 @@ env_cfg = dict(
     mp_cfg=dict(mp_start_method='fork', opencv_num_threads=0),
     dist_cfg=dict(backend='nccl'))
 
-vis_backends = [dict(type='LocalVisBackend')]
+# Evidence map, corridor, targets and predictions of one sample every 500
+# iterations, to <work_dir>/paver_vis and to TensorBoard.
+custom_hooks = [dict(type='PaverVisualizationHook', interval=500)]
+vis_backends = [dict(type='LocalVisBackend'), dict(type='TensorboardVisBackend')]
 visualizer = dict(
     type='Det3DLocalVisualizer', vis_backends=vis_backends, name='visualizer')
 log_processor = dict(type='LogProcessor', window_size=50, by_epoch=True)
