@@ -13,34 +13,16 @@ encoder is against it (missing / unexpected / shape-mismatched / NaN-inf).
 Exit code 0 when the file could be read, 1 otherwise.
 """
 import argparse
-import importlib.util
 import os.path as osp
 import sys
 from collections import OrderedDict
 from typing import Dict, Optional, Sequence
 
 
-_TK_MODULE = 'projects.paver.models.transfer_keys'
-
-
-def _transfer_keys():
-    """The key specification, loaded by path so that mmdet3d is not needed
-    (the same module object when the plugin is already imported)."""
-    if _TK_MODULE in sys.modules:
-        return sys.modules[_TK_MODULE]
-    if 'paver_transfer_keys' in sys.modules:
-        return sys.modules['paver_transfer_keys']
-    path = osp.join(osp.dirname(osp.dirname(osp.abspath(__file__))),
-                    'projects', 'paver', 'models', 'transfer_keys.py')
-    spec = importlib.util.spec_from_file_location('paver_transfer_keys',
-                                                  path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules['paver_transfer_keys'] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-tk = _transfer_keys()
+# The key specification comes through export_encoder's loader, which needs
+# neither mmdet3d nor an installed plugin (so this runs in VAD's mmcv 1.x env).
+sys.path.insert(0, osp.dirname(osp.abspath(__file__)))
+from export_encoder import tk  # noqa: E402
 
 KIND_TEXT = {
     'paver': 'full PAVER pretraining checkpoint (encoder + PAVER head)',

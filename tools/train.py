@@ -11,8 +11,10 @@ import logging
 import os
 import os.path as osp
 import sys
+from typing import Optional
 
 import torch
+import torch.distributed as dist
 from mmengine.config import Config, DictAction
 from mmengine.logging import print_log
 from mmengine.registry import RUNNERS
@@ -20,6 +22,7 @@ from mmengine.runner import Runner
 
 # Run from a checkout without installing: make `projects.paver` importable.
 sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
+from projects.paver.engine import allow_runner_checkpoints  # noqa: E402
 
 
 def parse_args() -> argparse.Namespace:
@@ -49,19 +52,48 @@ def parse_args() -> argparse.Namespace:
     return args
 
 
-def build_cfg(args: argparse.Namespace) -> Config:
-    """Config with the command line applied."""
-    if not osp.isfile(args.config):
-        raise FileNotFoundError(f'config not found: {args.config}')
-    cfg = Config.fromfile(args.config)
-    cfg.launcher = args.launcher
-    if args.cfg_options:
-        cfg.merge_from_dict(args.cfg_options)
-    cfg.work_dir = args.work_dir or cfg.get('work_dir') or osp.join(
-        'work_dirs', osp.splitext(osp.basename(args.config))[0])
+def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
+             launcher: str) -> Config:
+    """Config with the options shared by train.py and test.py applied."""
+    if not osp.isfile(config):
+        raise FileNotFoundError(f'config not found: {config}')
+    cfg = Config.fromfile(config)
+    cfg.launcher = launcher
+    if cfg_options:
+        cfg.merge_from_dict(cfg_options)
+    cfg.work_dir = work_dir or cfg.get('work_dir') or osp.join(
+        'work_dirs', osp.splitext(osp.basename(config))[0])
+    # Resume, load_from and testing read full Runner checkpoints.
+    allow_runner_checkpoints()
     if not torch.cuda.is_available():
         # NCCL needs GPUs; gloo lets the same launch run on CPU processes.
         cfg.setdefault('env_cfg', {}).setdefault('dist_cfg', {})['backend'] = 'gloo'
+        if launcher == 'pytorch':
+            _start_cpu_process_group(cfg)
+    return cfg
+
+
+def _start_cpu_process_group(cfg: Config) -> None:
+    """Distributed runs on CPU-only machines.
+
+    mmengine's pytorch launcher calls ``torch.cuda.set_device`` and wraps the
+    model in DDP with ``device_ids=[LOCAL_RANK]``; both fail without CUDA. So
+    the gloo group is started here (the Runner then skips its own start) and
+    DDP gets no device ids.
+    """
+    if not dist.is_initialized():
+        dist.init_process_group(backend='gloo')
+    wrapper = cfg.get('model_wrapper_cfg') or dict(
+        type='MMDistributedDataParallel',
+        broadcast_buffers=False,
+        find_unused_parameters=cfg.get('find_unused_parameters', False))
+    wrapper['device_ids'] = None
+    cfg.model_wrapper_cfg = wrapper
+
+
+def build_cfg(args: argparse.Namespace) -> Config:
+    """Config with the command line applied."""
+    cfg = load_cfg(args.config, args.work_dir, args.cfg_options, args.launcher)
     if args.amp:
         if not torch.cuda.is_available():
             raise SystemExit('--amp needs CUDA: mmengine AmpOptimWrapper does '

@@ -57,6 +57,8 @@ def build_frozen_model(cfg: Config, checkpoint: str, device: str = 'cpu',
     """
     from mmengine.runner import load_checkpoint
 
+    from ..engine import allow_runner_checkpoints
+
     from mmdet3d.registry import MODELS
     torch.manual_seed(seed)
     model = MODELS.build(cfg.model)
@@ -75,6 +77,7 @@ def build_frozen_model(cfg: Config, checkpoint: str, device: str = 'cpu',
         # init_cfg would download weights for nothing.
         if not osp.isfile(checkpoint):
             raise FileNotFoundError(f'checkpoint not found: {checkpoint}')
+        allow_runner_checkpoints()
         ckpt = load_checkpoint(model, checkpoint, map_location='cpu',
                                strict=False, logger='current')
         state = ckpt.get('state_dict', ckpt)
