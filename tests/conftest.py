@@ -61,7 +61,12 @@ def nuscenes_demo_sweep(nuscenes_demo_dir: str):
     return np.fromfile(path, dtype=np.float32).reshape(-1, 5)
 
 
-def _load_tool(name: str):
+DEMO_FRAMES = 3  # enough for a prev/next chain with an interior frame
+DEMO_INFO_TRAIN = 'vad_nuscenes_infos_temporal_train.pkl'
+DEMO_INFO_VAL = 'vad_nuscenes_infos_temporal_val.pkl'
+
+
+def load_tool(name: str):
     """Import ``tools/<name>.py`` (tools are scripts, not a package)."""
     import importlib.util
     spec = importlib.util.spec_from_file_location(
@@ -72,18 +77,35 @@ def _load_tool(name: str):
 
 
 @pytest.fixture(scope='session')
-def demo_scene(tmp_path_factory) -> dict:
-    """A 3-keyframe built-in demo scene, converted to VAD infos with and
-    without its CAN bus: dict(root, meta, infos, infos_no_can)."""
+def demo_root(tmp_path_factory) -> str:
+    """The built-in demo scene (seed 0, DEMO_FRAMES keyframes), generated
+    once per session; info files are written elsewhere (see demo_scene)."""
+    root = tmp_path_factory.getbasetemp() / 'paver_demo'
+    if not (root / 'demo_meta.json').is_file():
+        load_tool('create_demo_data').main(
+            ['--out', str(root), '--num-frames', str(DEMO_FRAMES), '--quiet'])
+    return str(root)
+
+
+@pytest.fixture(scope='session')
+def demo_scene(demo_root, tmp_path_factory) -> dict:
+    """The demo scene converted to VAD infos, with and without its CAN bus.
+
+    Returns dict(root, meta, infos, infos_val, infos_no_can): the info
+    entries are absolute paths of the train / val / no-CAN train files.
+    """
     import json
-    root = str(tmp_path_factory.mktemp('demo_scene'))
-    _load_tool('create_demo_data').main(
-        ['--out', root, '--num-frames', '3', '--quiet'])
-    converter = _load_tool('create_data')
-    args = ['--root', root, '--version', 'v1.0-mini', '--quiet']
-    infos, _ = converter.main(args + ['--out-dir', root])
-    no_can_dir = str(tmp_path_factory.mktemp('demo_no_can'))
-    infos_no_can, _ = converter.main(args + ['--out-dir', no_can_dir, '--no-can-bus'])
-    with open(osp.join(root, 'demo_meta.json')) as f:
+    base = tmp_path_factory.getbasetemp()
+    converter = load_tool('create_data')
+    args = ['--root', demo_root, '--version', 'v1.0-mini', '--quiet']
+    for folder, extra in (('paver_demo_infos', []),
+                          ('paver_demo_infos_no_can', ['--no-can-bus'])):
+        if not (base / folder / DEMO_INFO_VAL).is_file():
+            converter.main(args + ['--out-dir', str(base / folder), *extra])
+    with open(osp.join(demo_root, 'demo_meta.json')) as f:
         meta = json.load(f)
-    return dict(root=root, meta=meta, infos=infos, infos_no_can=infos_no_can)
+    return dict(
+        root=demo_root, meta=meta,
+        infos=str(base / 'paver_demo_infos' / DEMO_INFO_TRAIN),
+        infos_val=str(base / 'paver_demo_infos' / DEMO_INFO_VAL),
+        infos_no_can=str(base / 'paver_demo_infos_no_can' / DEMO_INFO_TRAIN))

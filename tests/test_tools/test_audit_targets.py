@@ -166,14 +166,9 @@ def test_pipeline_selection():
 
 
 # ------------------------------------------------------------ the demo scene
-def _demo_options(tmp_path_factory) -> list:
-    from tests.test_datasets.test_transforms.test_paver_pseudo_lidar_from_depth import \
-        demo_with_infos
-    root = demo_with_infos(tmp_path_factory)
-    ann = osp.join(str(tmp_path_factory.getbasetemp()), 'paver_demo_infos',
-                   'vad_nuscenes_infos_temporal_val.pkl')
-    return [f'val_dataloader.dataset.data_root={root}/',
-            f'val_dataloader.dataset.ann_file={ann}']
+def _demo_options(demo_scene: dict) -> list:
+    return [f'val_dataloader.dataset.data_root={demo_scene["root"]}/',
+            f'val_dataloader.dataset.ann_file={demo_scene["infos_val"]}']
 
 
 def _run_tool(config: str, out: str, options: list) -> tuple:
@@ -186,8 +181,8 @@ def _run_tool(config: str, out: str, options: list) -> tuple:
 
 
 @pytest.fixture(scope='module')
-def demo_audit(tmp_path_factory) -> tuple:
-    options = _demo_options(tmp_path_factory)
+def demo_audit(demo_scene, tmp_path_factory) -> tuple:
+    options = _demo_options(demo_scene)
     out = str(tmp_path_factory.mktemp('audit'))
     return (*_run_tool(CONFIG, out, options), out, options)
 

@@ -1,5 +1,4 @@
 """tools/create_data.py: VAD-format infos from the demo scene through nuscenes-devkit."""
-import importlib.util
 import json
 import os
 import os.path as osp
@@ -10,8 +9,9 @@ import numpy as np
 import pytest
 from pyquaternion import Quaternion
 
-PROJECT_ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-NUM_FRAMES = 3
+from tests.conftest import DEMO_FRAMES as NUM_FRAMES
+from tests.conftest import load_tool
+
 VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK', 'CAM_BACK_LEFT',
                'CAM_BACK_RIGHT')
 VAD_KEYS = ('lidar_path', 'token', 'prev', 'next', 'frame_idx', 'scene_token', 'timestamp',
@@ -23,23 +23,7 @@ CAM_KEYS = ('data_path', 'type', 'sample_data_token', 'sensor2ego_translation',
             'sensor2lidar_rotation', 'sensor2lidar_translation', 'cam_intrinsic')
 
 
-def _load_tool(name: str):
-    spec = importlib.util.spec_from_file_location(
-        f'paver_tools_{name}', osp.join(PROJECT_ROOT, 'tools', f'{name}.py'))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-demo_tool, converter = _load_tool('create_demo_data'), _load_tool('create_data')
-
-
-def generated_demo(tmp_path_factory) -> str:
-    """Same session-wide demo as tests/test_tools/test_create_demo_data.py (seed 0)."""
-    root = tmp_path_factory.getbasetemp() / 'paver_demo'
-    if not (root / 'demo_meta.json').is_file():
-        demo_tool.main(['--out', str(root), '--num-frames', str(NUM_FRAMES), '--quiet'])
-    return str(root)
+converter = load_tool('create_data')
 
 
 def _convert(root: str, out_dir: str, *extra: str) -> tuple:
@@ -50,8 +34,8 @@ def _convert(root: str, out_dir: str, *extra: str) -> tuple:
 
 
 @pytest.fixture(scope='module')
-def demo(tmp_path_factory) -> str:
-    return generated_demo(tmp_path_factory)
+def demo(demo_root) -> str:
+    return demo_root
 
 
 @pytest.fixture(scope='module')

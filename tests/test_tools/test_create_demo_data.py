@@ -1,7 +1,6 @@
 """tools/create_demo_data.py: the synthetic demo scene in nuScenes layout."""
 import glob
 import hashlib
-import importlib.util
 import json
 import os
 import os.path as osp
@@ -12,35 +11,17 @@ import numpy as np
 import pytest
 from pyquaternion import Quaternion
 
-PROJECT_ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-NUM_FRAMES = 3  # enough for a prev/next chain with an interior frame; the tool defaults to 10
+from tests.conftest import DEMO_FRAMES as NUM_FRAMES
+from tests.conftest import load_tool
+
 VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK', 'CAM_BACK_LEFT',
                'CAM_BACK_RIGHT')
-
-
-def _load_tool(name: str):
-    spec = importlib.util.spec_from_file_location(
-        f'paver_tools_{name}', osp.join(PROJECT_ROOT, 'tools', f'{name}.py'))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-demo_tool = _load_tool('create_demo_data')
-
-
-def generated_demo(tmp_path_factory) -> str:
-    """The demo (seed 0, NUM_FRAMES) generated once per test session (shared with the converter
-    tests through the session's base temp folder)."""
-    root = tmp_path_factory.getbasetemp() / 'paver_demo'
-    if not (root / 'demo_meta.json').is_file():
-        demo_tool.main(['--out', str(root), '--num-frames', str(NUM_FRAMES), '--quiet'])
-    return str(root)
+demo_tool = load_tool('create_demo_data')
 
 
 @pytest.fixture(scope='module')
-def demo(tmp_path_factory) -> str:
-    return generated_demo(tmp_path_factory)
+def demo(demo_root) -> str:
+    return demo_root
 
 
 @pytest.fixture(scope='module')

@@ -18,10 +18,13 @@ from tests.conftest import PROJECT_ROOT
 CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver', 'paver_vad-tiny_1xb1-1e_paver-demo.py')
 
 
-def _options(root: str, num_samples: int) -> list:
+def _options(demo: dict, num_samples: int) -> list:
     opts = []
-    for loader in ('train_dataloader', 'val_dataloader', 'test_dataloader'):
-        opts += [f'{loader}.dataset.data_root={root}',
+    for loader, ann in (('train_dataloader', demo['infos']),
+                        ('val_dataloader', demo['infos_val']),
+                        ('test_dataloader', demo['infos_val'])):
+        opts += [f'{loader}.dataset.data_root={demo["root"]}',
+                 f'{loader}.dataset.ann_file={ann}',
                  f'{loader}.dataset.indices={num_samples}',
                  f'{loader}.dataset.pipeline.1.scale=0.1']
     return ['--cfg-options', *opts, 'custom_hooks=[]']
@@ -43,7 +46,7 @@ def _losses(log: str) -> list:
 def test_train_then_test(demo_scene, tmp_path):
     work = str(tmp_path / 'work')
     out = _run([sys.executable, 'tools/train.py', CONFIG, '--work-dir', work,
-                *_options(demo_scene['root'], 2)], PROJECT_ROOT)
+                *_options(demo_scene, 2)], PROJECT_ROOT)
     losses = _losses(out)
     assert len(losses) == 2 and all(torch.isfinite(torch.tensor(losses)))
     ckpt = osp.join(work, 'epoch_1.pth')
@@ -54,12 +57,12 @@ def test_train_then_test(demo_scene, tmp_path):
     # The end-of-epoch validation ran the metric.
     assert 'paver/risk_bce' in out
     out = _run([sys.executable, 'tools/test.py', CONFIG, ckpt, '--work-dir',
-                str(tmp_path / 'test'), *_options(demo_scene['root'], 2)], PROJECT_ROOT)
+                str(tmp_path / 'test'), *_options(demo_scene, 2)], PROJECT_ROOT)
     risk_bce = float(re.search(r'paver/risk_bce: ([0-9.]+)', out).group(1))
     assert 0 < risk_bce < 10
     # --resume with no value picks up the last checkpoint of the work dir.
     out = _run([sys.executable, 'tools/train.py', CONFIG, '--work-dir', work, '--resume',
-                *_options(demo_scene['root'], 2), 'train_cfg.max_epochs=2'], PROJECT_ROOT)
+                *_options(demo_scene, 2), 'train_cfg.max_epochs=2'], PROJECT_ROOT)
     assert 'resumed epoch: 1, iter: 2' in out
     assert osp.isfile(osp.join(work, 'epoch_2.pth'))
 
@@ -75,7 +78,7 @@ def test_missing_config_and_checkpoint_are_named(tmp_path):
 def test_dist_train_two_cpu_processes(demo_scene, tmp_path):
     work = str(tmp_path / 'dist')
     out = _run(['bash', 'tools/dist_train.sh', CONFIG, '2', '--work-dir', work,
-                *_options(demo_scene['root'], 2)], PROJECT_ROOT,
+                *_options(demo_scene, 2)], PROJECT_ROOT,
                PYTHON=sys.executable, PORT='29731', OMP_NUM_THREADS='1')
     assert 'Distributed training: True' in out
     assert 'GPU number: 2' in out  # mmengine's name for the world size

@@ -1,6 +1,6 @@
 """nuScenes keyframes for PAVER pretraining, from VAD or mmdet3d v1.1 info files."""
 import os.path as osp
-from typing import Callable, Dict, List, Optional, Sequence, Tuple, Union
+from typing import Callable, List, Sequence, Union
 
 import mmengine
 import numpy as np

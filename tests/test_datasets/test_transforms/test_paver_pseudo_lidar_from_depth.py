@@ -1,8 +1,6 @@
 """PaverPseudoLidarFromDepth: unprojection by hand, depth files, bad input, and
 the evidence map of the demo scene from rendered depth against the LiDAR one."""
 import copy
-import importlib.util
-import json
 import os.path as osp
 
 import cv2
@@ -21,7 +19,6 @@ from projects.paver.datasets.transforms.paver_pseudo_lidar_from_depth import (
 from projects.paver.ops.evidence_map import OCCUPIED, UNKNOWN
 
 PROJECT_ROOT = osp.dirname(osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__)))))
-NUM_FRAMES = 3  # the session-wide demo of tests/test_tools (seed 0, 3 frames)
 PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
 CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver', 'paver_vad-tiny_4xb4-cosine-20e_nus.py')
 PSEUDO_CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver',
@@ -180,28 +177,6 @@ def test_missing_file_camera_or_key(tmp_path):
 
 
 # ------------------------------------------------------------ the demo scene
-def _load_tool(name: str):
-    spec = importlib.util.spec_from_file_location(
-        f'paver_tools_{name}', osp.join(PROJECT_ROOT, 'tools', f'{name}.py'))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def demo_with_infos(tmp_path_factory) -> str:
-    """The session-wide demo (tests/test_tools, seed 0) and its VAD infos in
-    ``<basetemp>/paver_demo_infos`` (shared with test_audit_targets)."""
-    root = tmp_path_factory.getbasetemp() / 'paver_demo'
-    if not (root / 'demo_meta.json').is_file():
-        _load_tool('create_demo_data').main(
-            ['--out', str(root), '--num-frames', str(NUM_FRAMES), '--quiet'])
-    infos = tmp_path_factory.getbasetemp() / 'paver_demo_infos'
-    if not (infos / 'vad_nuscenes_infos_temporal_val.pkl').is_file():
-        _load_tool('create_data').main(['--root', str(root), '--version', 'v1.0-mini',
-                                        '--out-dir', str(infos), '--quiet'])
-    return str(root)
-
-
 def _box_cells(meta: dict, frame: int, shape, margin: float = 0.35) -> np.ndarray:
     """Cells whose centre lies in an annotated box footprint grown by
     ``margin`` (m): half a Tiny cell diagonal, since returns on a box face
@@ -234,7 +209,7 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
     return np.any([pad[a:a + h, b:b + w] for a in range(3) for b in range(3)], 0)
 
 
-def test_demo_pseudo_lidar_reproduces_lidar_obstacles(tmp_path_factory):
+def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     """Tolerance: >= 90 % of the LiDAR-OCCUPIED cells on annotated boxes lie
     within one cell (8-neighbourhood) of a pseudo-LiDAR OCCUPIED cell.
     Measured with the config's stride 8: 95.4 % on this 3-frame scene
@@ -247,11 +222,7 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(tmp_path_factory):
     shift by up to 0.3 m, one Tiny cell in x) and box faces seen at other
     angles end in neighbouring cells."""
     from mmdet3d.registry import DATASETS
-    root = demo_with_infos(tmp_path_factory)
-    with open(osp.join(root, 'demo_meta.json')) as f:
-        meta = json.load(f)
-    infos = osp.join(str(tmp_path_factory.getbasetemp()), 'paver_demo_infos',
-                     'vad_nuscenes_infos_temporal_val.pkl')
+    root, meta, infos = demo_scene['root'], demo_scene['meta'], demo_scene['infos_val']
     dataset = DATASETS.build(dict(type='PaverNuScenesDataset', ann_file=infos,
                                   data_root=root, pipeline=[]))
     frame_of = {fr['sample_token']: k for k, fr in enumerate(meta['frames'])}
