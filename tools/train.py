@@ -63,7 +63,8 @@ def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
         cfg.merge_from_dict(cfg_options)
     cfg.work_dir = work_dir or cfg.get('work_dir') or osp.join(
         'work_dirs', osp.splitext(osp.basename(config))[0])
-    # Resume, load_from and testing read full Runner checkpoints.
+    # Resume, load_from and testing read full Runner checkpoints, which
+    # torch >= 2.6's default weights_only load refuses (see the module).
     allow_runner_checkpoints()
     if not torch.cuda.is_available():
         # NCCL needs GPUs; gloo lets the same launch run on CPU processes.

@@ -481,8 +481,9 @@ def read_checkpoint(path: str, require_state_dict: bool = True,
     """Load a checkpoint file and its (``module.``-free) state dict.
 
     ``torch.load(weights_only=True)`` is tried first; mmengine Runner
-    checkpoints hold mmengine objects (message hub buffers), so a trusted
-    file is then loaded in full.
+    checkpoints hold mmengine objects (message hub buffers), so they are
+    then read with the allowlist of
+    :mod:`projects.paver.engine.runner_checkpoints`.
 
     Args:
         path (str): Checkpoint file.
@@ -498,27 +499,29 @@ def read_checkpoint(path: str, require_state_dict: bool = True,
     import os.path as osp
     import torch
 
-    def load(weights_only: bool):
+    def load_weights_only():
         # mmap: a refused safe load costs no read of the tensors, and only
         # the tensors used are read; legacy (non-zip) files cannot be mapped.
         try:
             return torch.load(path, map_location=map_location,
-                              weights_only=weights_only, mmap=True)
+                              weights_only=True, mmap=True)
         except RuntimeError as e:
             if 'mmap' not in str(e) and 'zipfile' not in str(e):
                 raise
-        return torch.load(path, map_location=map_location,
-                          weights_only=weights_only)
+        return torch.load(path, map_location=map_location, weights_only=True)
 
     if not osp.isfile(path):
         raise FileNotFoundError(f'checkpoint not found: {path}')
     try:
-        ckpt = load(weights_only=True)
+        ckpt = load_weights_only()
     except Exception:  # noqa: BLE001 - the safe unpickler raises anything
         # Not plain tensors and built-ins (e.g. an mmengine MessageHub), or
-        # not a torch file at all: the full loader tells which.
+        # not a torch file at all: the allowlisted Runner-checkpoint loader
+        # tells which (it needs the plugin's environment).
         try:
-            ckpt = load(weights_only=False)
+            from projects.paver.engine.runner_checkpoints import \
+                load_runner_checkpoint
+            ckpt = load_runner_checkpoint(path, map_location)
         except Exception as e:  # noqa: BLE001 - any unreadable file
             raise ValueError(f'{path}: not a readable torch checkpoint '
                              f'({type(e).__name__}: {e})') from e
