@@ -9,6 +9,7 @@ import os.path as osp
 import re
 import subprocess
 import sys
+import time
 
 import pytest
 import torch
@@ -60,11 +61,6 @@ def test_train_then_test(demo_scene, tmp_path):
                 str(tmp_path / 'test'), *_options(demo_scene, 2)], PROJECT_ROOT)
     risk_bce = float(re.search(r'paver/risk_bce: ([0-9.]+)', out).group(1))
     assert 0 < risk_bce < 10
-    # --resume with no value picks up the last checkpoint of the work dir.
-    out = _run([sys.executable, 'tools/train.py', CONFIG, '--work-dir', work, '--resume',
-                *_options(demo_scene, 2), 'train_cfg.max_epochs=2'], PROJECT_ROOT)
-    assert 'resumed epoch: 1, iter: 2' in out
-    assert osp.isfile(osp.join(work, 'epoch_2.pth'))
 
 
 def test_missing_config_and_checkpoint_are_named(tmp_path):
@@ -74,15 +70,74 @@ def test_missing_config_and_checkpoint_are_named(tmp_path):
     assert str(tmp_path / 'no.pth') in proc.stderr
 
 
+def _first_iteration(log: str) -> tuple:
+    """(loss_risk, loss_unknown) logged for the first training iteration."""
+    line = next(ln for ln in log.splitlines() if 'Epoch(train) [1][' in ln)
+    risk = float(re.search(r'loss_risk: ([0-9.]+)', line).group(1))
+    unknown = float(re.search(r'loss_unknown: ([0-9.]+)', line).group(1))
+    return risk, unknown
+
+
 @pytest.mark.skipif(torch.cuda.is_available(), reason='checks the CPU (gloo) path')
-def test_dist_train_two_cpu_processes(demo_scene, tmp_path):
+def test_two_gloo_processes_match_one_process(demo_scene, tmp_path):
+    """dist_train.sh with 2 CPU processes x 1 sample logs the first-iteration
+    loss of one process with 2 samples. Unperturbed actions, so the targets
+    do not depend on the rank, and no dropout, whose masks each process
+    draws for itself."""
+    layer = 'model.pts_bbox_head.transformer.encoder.transformerlayers'
+    same = [*_options(demo_scene, 2), 'train_dataloader.dataset.pipeline.4.test_mode=True',
+            'train_cfg.val_interval=10', f'{layer}.ffn_dropout=0.0',
+            f'{layer}.attn_cfgs.0.dropout=0.0', f'{layer}.attn_cfgs.1.dropout=0.0']
+    single = _run([sys.executable, 'tools/train.py', CONFIG, '--work-dir',
+                   str(tmp_path / 'one'), *same, 'train_dataloader.batch_size=2'],
+                  PROJECT_ROOT)
     work = str(tmp_path / 'dist')
-    out = _run(['bash', 'tools/dist_train.sh', CONFIG, '2', '--work-dir', work,
-                *_options(demo_scene, 2)], PROJECT_ROOT,
-               PYTHON=sys.executable, PORT='29731', OMP_NUM_THREADS='1')
-    assert 'Distributed training: True' in out
-    assert 'GPU number: 2' in out  # mmengine's name for the world size
-    # 2 samples over 2 ranks: one iteration per epoch.
-    assert len(_losses(out)) == 1
+    dist = _run(['bash', 'tools/dist_train.sh', CONFIG, '2', '--work-dir', work, *same],
+                PROJECT_ROOT, PYTHON=sys.executable, PORT='29731', OMP_NUM_THREADS='1')
+    assert 'Distributed training: True' in dist
+    assert 'GPU number: 2' in dist  # mmengine's name for the world size
     assert osp.isfile(osp.join(work, 'epoch_1.pth'))
-    assert glob.glob(osp.join(work, '*', '*.log'))
+    one, two = _first_iteration(single), _first_iteration(dist)
+    # The log prints 4 decimals.
+    assert one == pytest.approx(two, abs=1.5e-4), (one, two)
+    assert one[0] > 0 and one[1] > 0
+
+
+def _lrs(log: str) -> dict:
+    """Iteration -> logged lr, from 'Epoch(train) [e][i/n] ... lr: x' lines."""
+    out = {}
+    for epoch, i, n, lr in re.findall(
+            r'Epoch\(train\) \[(\d+)\]\[\s*(\d+)/(\d+)\].*? lr: ([0-9.e+-]+)', log):
+        out[(int(epoch) - 1) * int(n) + int(i)] = float(lr)
+    return out
+
+
+def test_resume_after_kill_continues_the_schedule(demo_scene, tmp_path):
+    """Kill training after its first checkpoint, rerun with --resume: it
+    continues at that checkpoint's iteration with the uninterrupted lr."""
+    opts = [*_options(demo_scene, 2), 'train_cfg.max_epochs=2', 'train_cfg.val_interval=10',
+            'param_scheduler.1.end=2', 'param_scheduler.1.T_max=2']
+    cmd = [sys.executable, 'tools/train.py', CONFIG]
+    reference = _lrs(_run(cmd + ['--work-dir', str(tmp_path / 'ref'), *opts], PROJECT_ROOT))
+    assert sorted(reference) == [1, 2, 3, 4]
+
+    work = tmp_path / 'killed'
+    proc = subprocess.Popen(cmd + ['--work-dir', str(work), *opts], cwd=PROJECT_ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            env={**os.environ, 'PYTHONPATH': PROJECT_ROOT})
+    try:
+        deadline = time.time() + 600
+        while not (work / 'last_checkpoint').is_file() and proc.poll() is None:
+            assert time.time() < deadline, 'no checkpoint within 10 minutes'
+            time.sleep(0.5)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert not (work / 'epoch_2.pth').exists(), 'killed too late to test a resume'
+    out = _run(cmd + ['--work-dir', str(work), '--resume', *opts], PROJECT_ROOT)
+    assert 'resumed epoch: 1, iter: 2' in out
+    resumed = _lrs(out)
+    assert sorted(resumed) == [3, 4]
+    for it in (3, 4):
+        assert resumed[it] == pytest.approx(reference[it], rel=1e-4)
+    assert (work / 'epoch_2.pth').is_file()

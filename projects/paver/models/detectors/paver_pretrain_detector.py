@@ -2,6 +2,7 @@
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import torch
+from mmengine.dist import all_reduce, is_distributed
 from mmengine.structures import BaseDataElement
 from torch import Tensor
 
@@ -140,6 +141,23 @@ class PaverPretrainDetector(Base3DDetector):
             batch_inputs_dict, batch_data_samples)
         return self.paver_head.loss(risk_logit, unknown_logit, gt['risk'],
                                     gt['unknown'], gt['valid'])
+
+    def parse_losses(self, losses: Dict[str, Tensor]) -> Tuple[Tensor, dict]:
+        """mmengine's parse_losses, logging the whole distributed batch.
+
+        Each rank's loss is its share of the global mean (the head divides
+        by the all-reduced entry count), so the mean over ranks of the logged
+        values is the loss of the global batch: N processes log what one
+        process with the N-fold batch logs. The loss to backpropagate stays
+        the rank's own.
+        """
+        loss, log_vars = super().parse_losses(losses)
+        if is_distributed():
+            for key, value in log_vars.items():
+                value = value.detach().clone()
+                all_reduce(value, op='mean')
+                log_vars[key] = value
+        return loss, log_vars
 
     def predict(self, batch_inputs_dict: Dict[str, Tensor],
                 batch_data_samples: Sequence, **kwargs) -> Sequence:
