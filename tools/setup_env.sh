@@ -9,11 +9,10 @@
 # has no mmcv 2.x wheel): about 25 minutes on 2 cores. pip keeps the built wheel
 # in its cache, so a later fresh .venv on the same machine installs in minutes.
 #
-# GPU machines: install a CUDA build of torch 2.x first (pip install torch with
-# the CUDA index of your choice), then run this script with FORCE_CUDA=1 so that
-# mmcv's ops are compiled for CUDA as well; or install OpenMMLab's prebuilt
-# mmcv 2.1.0 wheel matching your torch/CUDA pair (`mim install mmcv==2.1.0`)
-# before running it: an importable mmcv.ops is kept as it is.
+# GPU machines: FORCE_CUDA=1 bash tools/setup_env.sh compiles mmcv's ops for
+# CUDA too (PyPI's torch 2.13.0 for Linux x86-64 is the CUDA build); or install
+# OpenMMLab's prebuilt mmcv 2.1.0 wheel for your torch/CUDA pair into the venv
+# first (`mim install mmcv==2.1.0`): an importable mmcv.ops is kept as it is.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
