@@ -72,22 +72,17 @@ def run_targets(sample: dict, steps: list) -> dict:
 
 
 def target_stats(results: dict) -> dict:
-    """Coverage and share of the corridor in the forward half of the ego."""
-    mask = results['corridor_mask']
-    h, w = mask.shape
-    xx, yy = np.meshgrid(PCR[0] + (np.arange(w) + 0.5) * (PCR[3] - PCR[0]) / w,
-                         PCR[1] + (np.arange(h) + 0.5) * (PCR[4] - PCR[1]) / h)
-    lidar2ego = np.asarray(results['lidar2ego'], np.float64)
-    ego_x = (np.stack([xx, yy, np.zeros_like(xx), np.ones_like(xx)], -1)
-             @ lidar2ego.T)[..., 0]
-    valid = results['target_valid']
+    """Coverage, forward share of the corridor, valid share and mean targets
+    (from the audit's per-sample statistics)."""
+    from projects.paver.evaluation.target_audit import sample_target_stats
+    st = sample_target_stats(results, PCR)
+    valid = max(st['num_valid'], 1)
     return dict(
-        coverage=float(mask.mean()),
-        forward=float((ego_x[mask] > 0).mean()) if mask.any() else 0.0,
-        valid=float(valid.mean()),
-        risk=float(results['risk_target'][valid].mean()) if valid.any() else 0,
-        unknown=float(results['unknown_target'][valid].mean())
-        if valid.any() else 0.0)
+        coverage=st['corridor_cells'] / st['num_cells'],
+        forward=st['forward_cells'] / max(st['corridor_cells'], 1),
+        valid=st['num_valid'] / st['num_entries'],
+        risk=st['risk_sum'] / valid,
+        unknown=st['unknown_sum'] / valid)
 
 
 def _box_corners(box: Sequence[float]) -> np.ndarray:
@@ -125,12 +120,13 @@ def render_sample(results: dict, out_file: str, boxes: Optional[np.ndarray] = No
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
+    from projects.paver.visualization.bev_drawing import (draw_ego,
+                                                          draw_evidence,
+                                                          draw_rollouts)
 
     emap = results['evidence_map']
     mask = results['corridor_mask']
     stats = target_stats(results)
-    extent = (PCR[0], PCR[3], PCR[1], PCR[4])
     front = None
     if camera:
         img = results.get('images', {}).get('CAM_FRONT', {}).get('img_path')
@@ -139,27 +135,14 @@ def render_sample(results: dict, out_file: str, boxes: Optional[np.ndarray] = No
             front = cv2.imread(img)[..., ::-1]
     fig = plt.figure(figsize=(15 if front is not None else 7.5, 12))
     ax = fig.add_axes([0.06, 0.05, 0.42 if front is not None else 0.86, 0.88])
-    ax.imshow(emap, origin='lower', extent=extent, interpolation='nearest',
-              cmap=ListedColormap(['#9a9a9a', '#ffffff', '#111111']), vmin=0,
-              vmax=2)
-    tint = np.zeros(mask.shape + (4, ))
-    tint[mask] = (0.0, 0.75, 0.85, 0.45)
-    ax.imshow(tint, origin='lower', extent=extent, interpolation='nearest')
+    draw_evidence(ax, emap, mask, PCR)
     if boxes is not None:
         for box in boxes:
             corners = _box_corners(box)
             ax.plot(corners[:, 0], corners[:, 1], color='m', lw=0.8)
     lidar2ego = np.asarray(results['lidar2ego'], np.float64)
-    origin = np.linalg.inv(lidar2ego) @ np.array([0, 0, 0, 1.0])
-    # ego footprint: rear bumper 0.657 m behind the rear axle, 4.084 x 1.73 m
-    foot = np.array([[-0.657, -0.865], [3.427, -0.865], [3.427, 0.865],
-                     [-0.657, 0.865], [-0.657, -0.865]])
-    foot = (np.c_[foot, np.zeros(5), np.ones(5)] @ np.linalg.inv(lidar2ego).T)
-    ax.plot(foot[:, 0], foot[:, 1], color='orange', lw=1.5)
-    centers = results['action_centers']
-    for s in range(centers.shape[0]):
-        path = np.vstack([origin[:2], centers[s]])
-        ax.plot(path[:, 0], path[:, 1], color='#3060ff', lw=0.7, alpha=0.8)
+    draw_ego(ax, lidar2ego)
+    draw_rollouts(ax, results['action_centers'], lidar2ego)
     q = results['query_points']  # (S, T, K, 2)
     r = np.repeat(results['risk_target'][..., None], q.shape[2], -1)
     u = np.repeat(results['unknown_target'][..., None], q.shape[2], -1)
@@ -171,9 +154,6 @@ def render_sample(results: dict, out_file: str, boxes: Optional[np.ndarray] = No
                edgecolors='k', linewidths=0.2, zorder=3)
     ax.scatter(qf[~inside, 0], qf[~inside, 1], c='grey', marker='x', s=9,
                zorder=3)
-    ax.set_xlim(PCR[0], PCR[3])
-    ax.set_ylim(PCR[1], PCR[4])
-    ax.set_aspect('equal')
     ax.set_xlabel('LiDAR x (m, right)')
     ax.set_ylabel('LiDAR y (m, forward)')
     ax.set_title(
