@@ -20,7 +20,6 @@ one-vs-rest ROC-AUC on held-out scenes (held-out samples if the split has one
 scene). Labels are the LiDAR evidence map of the pipeline.
 """
 import argparse
-import json
 import os.path as osp
 import sys
 from typing import Dict
@@ -34,7 +33,7 @@ sys.path.insert(0, osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__)))))
 
 from projects.paver.evaluation.frozen_runner import (  # noqa: E402
     build_frozen_model, build_split, forward_bev, iterate_batches,
-    prepare_config, stack_gt)
+    prepare_config, stack_gt, write_json)
 from projects.paver.evaluation.probes import (  # noqa: E402
     CLASS_NAMES, ProbeDataset, format_probe_table, probe_regions,
     region_masks, select_cells)
@@ -125,15 +124,8 @@ def main() -> None:
             config=args.config, checkpoints=args.checkpoints, names=args.names,
             split=args.split, ring_radius=args.ring_radius,
             max_cells=args.max_cells, seed=args.seed, results=results)
-        with open(args.out, 'w') as f:
-            json.dump(payload, f, indent=2, default=_json_default)
+        write_json(args.out, payload)
         print_log(f'wrote {args.out}', logger='current')
-
-
-def _json_default(value: object) -> object:
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    raise TypeError(f'not JSON serialisable: {type(value)}')
 
 
 if __name__ == '__main__':

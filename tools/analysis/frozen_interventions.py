@@ -25,12 +25,10 @@ resamples samples instead (narrower than the truth: samples of a scene are
 correlated).
 """
 import argparse
-import json
 import os.path as osp
 import sys
 from typing import Dict
 
-import numpy as np
 import torch
 from mmengine.config import DictAction
 from mmengine.logging import print_log
@@ -41,7 +39,7 @@ from projects.paver.evaluation.frozen_controls import (  # noqa: E402
     InterventionAccumulator, format_table, run_controls)
 from projects.paver.evaluation.frozen_runner import (  # noqa: E402
     build_frozen_model, build_split, forward_bev, iterate_batches,
-    prepare_config, scene_tokens_of, stack_gt)
+    prepare_config, scene_tokens_of, stack_gt, write_json)
 from projects.paver.evaluation.interventions import (  # noqa: E402
     INTERVENTIONS, cross_scene_donors, cross_scene_order,
     make_cell_permutation)
@@ -133,15 +131,8 @@ def main() -> None:
             seed=args.seed, num_bootstrap=args.num_bootstrap,
             alpha=args.alpha, bootstrap_unit=args.bootstrap_unit,
             same_scene_donors=same_scene, results=summary)
-        with open(args.out, 'w') as f:
-            json.dump(payload, f, indent=2, default=_json_default)
+        write_json(args.out, payload)
         print_log(f'wrote {args.out}', logger='current')
-
-
-def _json_default(value: object) -> object:
-    if isinstance(value, (np.floating, np.integer)):
-        return value.item()
-    raise TypeError(f'not JSON serialisable: {type(value)}')
 
 
 if __name__ == '__main__':

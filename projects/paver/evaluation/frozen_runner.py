@@ -9,6 +9,7 @@ import logging
 import os.path as osp
 from typing import Dict, Iterator, List, Optional, Sequence, Tuple
 
+import numpy as np
 import torch
 from mmengine.config import Config
 from mmengine.dataset import pseudo_collate
@@ -168,3 +169,16 @@ def stack_gt(samples: Sequence, device: torch.device,
         if key in out:
             out[key] = out[key].bool()
     return out
+
+
+def write_json(path: str, payload: dict) -> None:
+    """A tool's results as JSON (numpy scalars become Python numbers)."""
+    import json
+
+    def to_builtin(value: object) -> object:
+        if isinstance(value, (np.floating, np.integer)):
+            return value.item()
+        raise TypeError(f'not JSON serialisable: {type(value)}')
+
+    with open(path, 'w') as f:
+        json.dump(payload, f, indent=2, default=to_builtin)
