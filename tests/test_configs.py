@@ -21,7 +21,10 @@ def test_configs_found():
 def test_config_builds(path):
     cfg = Config.fromfile(path)
     assert cfg.default_scope == 'mmdet3d'
-    assert cfg.custom_imports['imports'] == ['projects.paver']
+    assert cfg.custom_imports['imports'] == [
+        'projects.paver.datasets', 'projects.paver.models',
+        'projects.paver.evaluation', 'projects.paver.engine'
+    ]
     model = MODELS.build(cfg.model)
     name = osp.basename(path)
     head_params = sum(p.numel() for p in model.paver_head.parameters())

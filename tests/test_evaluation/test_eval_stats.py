@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from projects.paver.evaluation.stats import (average_ranks, bce_with_logits,
+from projects.paver.evaluation.stats import (bce_with_logits,
                                              binary_auroc, macro_ovr_auroc,
                                              safe_mean, scene_bootstrap,
                                              sigmoid)
@@ -34,9 +34,10 @@ def test_sigmoid_extremes():
                                [0.0, 0.5, 1.0])
 
 
-def test_average_ranks_ties():
-    np.testing.assert_array_equal(average_ranks(np.array([3., 1., 3., 2.])),
-                                  [3.5, 1., 3.5, 2.])
+def test_binary_auroc_all_scores_tied_is_one_half():
+    # Every positive-negative pair tied: each counts one half.
+    assert binary_auroc(np.array([1, 0, 1, 0, 0]), np.full(5, 2.0)) == 0.5
+    assert binary_auroc(np.array([1, 0]), np.array([1.0, 0.0])) == 1.0
 
 
 def test_binary_auroc_hand_and_sklearn():

@@ -25,8 +25,8 @@ def _sample(risk_logit, risk, valid, unknown_logit=None, unknown=None,
     unknown = risk if unknown is None else unknown
     pred = BaseDataElement(risk_logit=t(risk_logit),
                            unknown_logit=t(unknown_logit))
-    gt = BaseDataElement(risk=t(risk), unknown=t(unknown),
-                         valid=t(valid, torch.bool))
+    gt = BaseDataElement(risk_target=t(risk), unknown_target=t(unknown),
+                         target_valid=t(valid, torch.bool))
     if corridor is not None:
         gt.corridor_mask = t(corridor, torch.bool)
     sample = BaseDataElement(metainfo=dict(token=token, scene_token=scene))
@@ -122,8 +122,9 @@ def test_metric_takes_targets_from_batch_or_prediction():
     metric.process({'data_samples': [BaseDataElement(gt_paver=BaseDataElement(
         **gt))]}, [out])
     assert metric.evaluate(1) == pytest.approx(ref, nan_ok=True)
-    out['pred_paver'].update(risk_target=gt['risk'],
-                             unknown_target=gt['unknown'], valid=gt['valid'])
+    out['pred_paver'].update(risk_target=gt['risk_target'],
+                             unknown_target=gt['unknown_target'],
+                             target_valid=gt['target_valid'])
     from_pred = _evaluate([out])
     assert math.isnan(from_pred.pop('paver/coverage'))  # no corridor there
     ref.pop('paver/coverage')

@@ -71,8 +71,14 @@ def small_model_cfg() -> dict:
     cfg = copy.deepcopy(Config.fromfile(TINY_CFG).model.to_dict())
     cfg['img_backbone'].update(depth=18)
     cfg['img_neck'].update(in_channels=[512])
+    grid = dict(point_cloud_range=[-15., -30., -2., 15., 30., 2.],
+                bev_hw=(20, 20))
     head = cfg['pts_bbox_head']
-    head.update(bev_h=20, bev_w=20)
-    head['positional_encoding'].update(row_num_embed=20, col_num_embed=20)
+    head['bev_grid'] = grid
+    # The encoder fills these from its grid.
+    for key in ('row_num_embed', 'col_num_embed'):
+        head['positional_encoding'].pop(key, None)
+    head['transformer']['encoder'].pop('pc_range', None)
     head['transformer']['encoder']['num_layers'] = 2
+    cfg['paver_head']['bev_grid'] = grid
     return cfg

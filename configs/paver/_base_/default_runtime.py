@@ -1,5 +1,12 @@
 default_scope = 'mmdet3d'
-custom_imports = dict(imports=['projects.paver'], allow_failed_imports=False)
+# The PAVER subpackages that register modules (the package root registers
+# nothing, so tools can import it without mmdet3d).
+custom_imports = dict(
+    imports=[
+        'projects.paver.datasets', 'projects.paver.models',
+        'projects.paver.evaluation', 'projects.paver.engine'
+    ],
+    allow_failed_imports=False)
 
 default_hooks = dict(
     timer=dict(type='IterTimerHook'),

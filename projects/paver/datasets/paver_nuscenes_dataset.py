@@ -8,10 +8,8 @@ from mmengine.dataset import BaseDataset
 from pyquaternion import Quaternion
 
 from mmdet3d.registry import DATASETS
+from projects.paver.structures import VAD_CAMERA_ORDER
 
-# VAD's camera order: the rows of ``cams_embeds`` follow it.
-VAD_CAMERA_ORDER = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT',
-                    'CAM_BACK', 'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
 SPEED_SOURCES = ('can_bus', 'ego_pose', 'default')
 
 _FORMAT_HELP = (

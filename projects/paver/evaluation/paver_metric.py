@@ -6,11 +6,13 @@ import torch
 from mmengine.evaluator import BaseMetric
 from mmengine.logging import print_log
 
+from terminaltables import AsciiTable
+
 from mmdet3d.registry import METRICS
 from .stats import bce_with_logits, binary_auroc, safe_mean, sigmoid
 
 _PRED_FIELDS = ('risk_logit', 'unknown_logit')
-_GT_FIELDS = ('risk', 'unknown', 'valid')
+_GT_FIELDS = ('risk_target', 'unknown_target', 'target_valid')
 
 
 def _field(container: Any, name: str, default: Any = None) -> Any:
@@ -35,10 +37,11 @@ class PaverMetric(BaseMetric):
 
     Per data sample the model output must hold ``pred_paver`` with
     ``risk_logit`` and ``unknown_logit`` (S, T) and the sample must hold
-    ``gt_paver`` with ``risk``, ``unknown`` (S, T) float in [0, 1], ``valid``
-    (S, T) bool and optionally ``corridor_mask`` (H, W) bool. When the model
-    output lacks ``gt_paver`` it is taken from ``data_batch['data_samples']``,
-    else from ``pred_paver.risk_target`` / ``unknown_target`` / ``valid``.
+    ``gt_paver`` with ``risk_target``, ``unknown_target`` (S, T) float in
+    [0, 1], ``target_valid`` (S, T) bool and optionally ``corridor_mask``
+    (H, W) bool. When the model output lacks ``gt_paver`` it is taken from
+    ``data_batch['data_samples']``, else from the same three fields of
+    ``pred_paver``.
     Targets of invalid entries may be NaN (0 / 0); they are never read.
 
     Metrics (all over valid entries, pooled over samples, entry-weighted):
@@ -111,9 +114,7 @@ class PaverMetric(BaseMetric):
                 gt = _field(batch_samples[i], 'gt_paver')
             if gt is None and _field(pred, 'risk_target') is not None:
                 # The detector also copies the targets into pred_paver.
-                gt = dict(risk=_field(pred, 'risk_target'),
-                          unknown=_field(pred, 'unknown_target'),
-                          valid=_field(pred, 'valid'))
+                gt = {name: _field(pred, name) for name in _GT_FIELDS}
             if gt is None:
                 raise KeyError(f'PaverMetric: data sample {i} has no '
                                "'gt_paver' (packed by PaverPack3DInputs)")
@@ -130,16 +131,16 @@ class PaverMetric(BaseMetric):
                     raise KeyError(f"PaverMetric: gt_paver of sample {i} lacks "
                                    f"'{name}'")
                 item[name] = _to_numpy(value)
-            item['valid'] = item['valid'].astype(bool)
-            shape = item['valid'].shape
-            for name in _PRED_FIELDS + ('risk', 'unknown'):
+            item['target_valid'] = item['target_valid'].astype(bool)
+            shape = item['target_valid'].shape
+            for name in _PRED_FIELDS + _GT_FIELDS[:2]:
                 if item[name].shape != shape or len(shape) != 2:
                     raise ValueError(
                         f"PaverMetric: sample {i}: '{name}' has shape "
                         f"{item[name].shape}, expected (S, T) = {shape} like "
-                        "gt_paver.valid")
-            item['risk'] = item['risk'].astype(np.float32)
-            item['unknown'] = item['unknown'].astype(np.float32)
+                        "gt_paver.target_valid")
+            for name in _GT_FIELDS[:2]:
+                item[name] = item[name].astype(np.float32)
             mask = _field(gt, 'corridor_mask')
             item['coverage'] = (float(_to_numpy(mask).astype(bool).mean())
                                 if mask is not None else float('nan'))
@@ -187,16 +188,17 @@ class PaverMetric(BaseMetric):
                    if results else np.zeros(0))
             for name in _PRED_FIELDS + _GT_FIELDS
         }
-        cat['valid'] = cat['valid'].astype(bool)
+        cat['target_valid'] = cat['target_valid'].astype(bool)
         horizon = (np.concatenate([
-            np.broadcast_to(np.arange(r['valid'].shape[1]),
-                            r['valid'].shape).reshape(-1) for r in results
+            np.broadcast_to(np.arange(r['target_valid'].shape[1]),
+                            r['target_valid'].shape).reshape(-1)
+            for r in results
         ]) if results else np.zeros(0, dtype=np.int64))
         args = [cat[n] for n in _PRED_FIELDS + _GT_FIELDS]
 
         metrics = self._entry_metrics(*args)
         metrics['num_samples'] = len(results)
-        metrics['num_valid'] = int(cat['valid'].sum())
+        metrics['num_valid'] = int(cat['target_valid'].sum())
         coverages = np.array([r['coverage'] for r in results], dtype=np.float64)
         coverages = coverages[np.isfinite(coverages)]
         metrics['coverage'] = safe_mean(coverages)
@@ -214,17 +216,22 @@ class PaverMetric(BaseMetric):
 
     @staticmethod
     def _table(rows: List[tuple], metrics: Dict[str, float]) -> str:
-        """Fixed-width text table: one row for all entries, one per horizon."""
-        cols = (('valid %', 'valid_fraction', 100.0), ('risk BCE', 'risk_bce', 1.0),
-                ('risk MAE', 'risk_mae', 1.0), ('risk AUROC', 'risk_auroc', 1.0),
-                ('unk BCE', 'unknown_bce', 1.0), ('unk MAE', 'unknown_mae', 1.0),
+        """Text table: one row for all entries, one per horizon."""
+        cols = (('valid %', 'valid_fraction', 100.0),
+                ('risk BCE', 'risk_bce', 1.0), ('risk MAE', 'risk_mae', 1.0),
+                ('risk AUROC', 'risk_auroc', 1.0),
+                ('unk BCE', 'unknown_bce', 1.0),
+                ('unk MAE', 'unknown_mae', 1.0),
                 ('unk AUROC', 'unknown_auroc', 1.0))
-        header = f"{'horizon':<8}" + ''.join(f'{c[0]:>11}' for c in cols)
-        lines = ['PAVER action-target metrics', header, '-' * len(header)]
+        data = [['horizon'] + [c[0] for c in cols]]
         for label, row in rows:
-            lines.append(f'{label:<8}' + ''.join(
-                f'{row[key] * scale:>11.4f}' for _, key, scale in cols))
-        lines.append(f"samples {metrics['num_samples']}, valid entries "
-                     f"{metrics['num_valid']}, corridor coverage "
-                     f"{metrics['coverage'] * 100:.2f} % of BEV cells")
-        return '\n'.join(lines)
+            data.append([label] + [f'{row[key] * scale:.4f}'
+                                   for _, key, scale in cols])
+        table = AsciiTable(data, title='PAVER action-target metrics')
+        table.justify_columns = {i: 'right' for i in range(1, len(cols) + 1)}
+        return '\n'.join([
+            table.table,
+            f"samples {metrics['num_samples']}, valid entries "
+            f"{metrics['num_valid']}, corridor coverage "
+            f"{metrics['coverage'] * 100:.2f} % of BEV cells"
+        ])

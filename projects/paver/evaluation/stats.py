@@ -1,7 +1,7 @@
 """Numerical building blocks of PAVER's evaluation: logit BCE, rank AUROC,
 scene bootstrap.
 
-Pure numpy (float64), no mmengine / mmdet3d, so that the metric, the
+numpy and scipy (float64), no mmengine / mmdet3d, so that the metric, the
 frozen-predictor controls and the probes all compute the same numbers.
 
 Conventions for undefined values: a mean over zero entries is ``nan``; an
@@ -11,6 +11,7 @@ than a made-up 0 or 0.5, so an empty split never looks like a result.
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
+from scipy.stats import rankdata
 
 
 def bce_with_logits(logits: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -46,28 +47,6 @@ def sigmoid(logits: np.ndarray) -> np.ndarray:
     return out
 
 
-def average_ranks(values: np.ndarray) -> np.ndarray:
-    """1-based ranks of ``values``; tied values get the mean of their ranks.
-
-    Args:
-        values (np.ndarray): Scores, shape (N,).
-
-    Returns:
-        np.ndarray: float64 ranks, shape (N,).
-    """
-    values = np.asarray(values, dtype=np.float64).ravel()
-    order = np.argsort(values, kind='mergesort')
-    sorted_vals = values[order]
-    # Start index of each run of equal values in sorted order.
-    starts = np.flatnonzero(
-        np.concatenate(([True], sorted_vals[1:] != sorted_vals[:-1])))
-    ends = np.concatenate((starts[1:], [len(values)]))
-    run_rank = (starts + ends + 1) / 2.0  # mean of 1-based ranks start+1..end
-    ranks = np.empty(len(values), dtype=np.float64)
-    ranks[order] = np.repeat(run_rank, ends - starts)
-    return ranks
-
-
 def binary_auroc(labels: np.ndarray, scores: np.ndarray) -> float:
     """Area under the ROC curve by the Mann-Whitney rank statistic.
 
@@ -91,7 +70,7 @@ def binary_auroc(labels: np.ndarray, scores: np.ndarray) -> float:
     n_neg = labels.size - n_pos
     if n_pos == 0 or n_neg == 0:
         return float('nan')
-    ranks = average_ranks(scores)
+    ranks = rankdata(scores, method='average')  # ties: mean rank
     u_stat = ranks[labels].sum() - n_pos * (n_pos + 1) / 2.0
     return float(u_stat / (n_pos * n_neg))
 

@@ -3,6 +3,7 @@ import numpy as np
 import torch
 
 from projects.paver.datasets.transforms import PaverPack3DInputs
+from projects.paver.structures.paver_targets import TARGET_FIELDS
 
 
 def test_packs_images_targets_and_meta():
@@ -14,6 +15,8 @@ def test_packs_images_targets_and_meta():
         lidar2img=[np.eye(4)] * 6,
         can_bus=np.arange(18.0), ego_speed=6.5, speed_source='ego_pose',
         token='tok', scene_token='scene',
+        bev_grid=dict(point_cloud_range=[-5., -5., -1., 5., 5., 1.],
+                      bev_hw=[H, W]),
         action_states=rng.normal(size=(S, T, 4)),
         action_centers=rng.normal(size=(S, T, 2)),
         action_headings=rng.normal(size=(S, T)),
@@ -28,14 +31,19 @@ def test_packs_images_targets_and_meta():
     assert torch.equal(img[2].permute(1, 2, 0), torch.from_numpy(results['img'][2]))
     sample = packed['data_samples']
     gt = sample.gt_paver
-    assert gt.states.shape == (S, T, 4) and gt.states.dtype == torch.float32
-    assert gt.valid.dtype == torch.bool and gt.corridor_mask.dtype == torch.bool
-    assert gt.evidence_map.dtype == torch.uint8
-    np.testing.assert_allclose(gt.risk.numpy(), results['risk_target'], rtol=1e-6)
-    assert torch.equal(gt.valid, torch.from_numpy(results['target_valid']))
+    # One name per tensor: the pipeline key is the gt_paver field.
+    assert set(gt.keys()) == set(TARGET_FIELDS)
+    for field, dtype in TARGET_FIELDS.items():
+        assert gt.get(field).dtype == dtype, field
+    assert gt.action_states.shape == (S, T, 4)
+    np.testing.assert_allclose(gt.risk_target.numpy(), results['risk_target'],
+                               rtol=1e-6)
+    assert torch.equal(gt.target_valid,
+                       torch.from_numpy(results['target_valid']))
     assert sample.metainfo['speed_source'] == 'ego_pose'
     assert sample.metainfo['ego_speed'] == 6.5
     assert sample.metainfo['token'] == 'tok'
+    assert sample.metainfo['bev_grid']['bev_hw'] == [H, W]
     np.testing.assert_array_equal(sample.metainfo['can_bus'], np.arange(18.0))
     assert len(sample.metainfo['lidar2img']) == 6
 

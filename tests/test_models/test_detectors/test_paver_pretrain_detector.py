@@ -11,7 +11,7 @@ from mmdet3d.structures import Det3DDataSample
 from mmdet3d.utils import register_all_modules
 
 register_all_modules(init_default_scope=True)
-import projects.paver  # noqa: E402,F401
+import projects.paver.models  # noqa: E402,F401
 
 IMG_HW = (64, 96)
 S, T = 3, 4
@@ -34,12 +34,12 @@ def make_samples(make_metas, bs, bev_hw=(20, 20), seed=0):
         centers = torch.rand(S, T, 2, generator=g) * torch.tensor(
             [20., 40.]) + torch.tensor([-10., -20.])
         ds.gt_paver = BaseDataElement(
-            states=torch.randn(S, T, 4, generator=g),
-            centers=centers,
-            headings=torch.zeros(S, T),
-            risk=torch.rand(S, T, generator=g),
-            unknown=torch.rand(S, T, generator=g),
-            valid=torch.rand(S, T, generator=g) > 0.2,
+            action_states=torch.randn(S, T, 4, generator=g),
+            action_centers=centers,
+            action_headings=torch.zeros(S, T),
+            risk_target=torch.rand(S, T, generator=g),
+            unknown_target=torch.rand(S, T, generator=g),
+            target_valid=torch.rand(S, T, generator=g) > 0.2,
             corridor_mask=torch.rand(*bev_hw, generator=g) > 0.7,
             evidence_map=torch.zeros(*bev_hw, dtype=torch.uint8))
         samples.append(ds)
@@ -165,13 +165,14 @@ def test_preprocessor_loss_predict_tensor_modes(small_model_cfg, make_metas):
         logits = model(**data, mode='tensor')
     assert len(out) == 2
     pred = out[1].pred_paver
-    for key in ('risk_logit', 'unknown_logit', 'risk', 'unknown',
-                'risk_target', 'unknown_target', 'valid'):
+    for key in ('risk_logit', 'unknown_logit', 'risk_score', 'unknown_score',
+                'risk_target', 'unknown_target', 'target_valid'):
         assert pred.get(key).shape == (S, T) and pred.get(key).device.type \
             == 'cpu', key
-    assert pred.valid.dtype == torch.bool
-    torch.testing.assert_close(pred.risk, pred.risk_logit.sigmoid())
-    torch.testing.assert_close(pred.risk_target, samples[1].gt_paver.risk)
+    assert pred.target_valid.dtype == torch.bool
+    torch.testing.assert_close(pred.risk_score, pred.risk_logit.sigmoid())
+    torch.testing.assert_close(pred.risk_target,
+                               samples[1].gt_paver.risk_target)
     torch.testing.assert_close(logits[0][1], pred.risk_logit)
     assert logits[1].shape == (2, S, T)
 
@@ -187,6 +188,35 @@ def test_missing_gt_and_inputs_raise(small_model_cfg, make_metas):
     with pytest.raises(ValueError, match=r'\(B, N, 3, H, W\)'):
         model.loss(dict(imgs=make_imgs(1)[0]), make_samples(make_metas, 1))
     samples = make_samples(make_metas, 2)
-    samples[1].gt_paver.risk = torch.zeros(S + 1, T)
-    with pytest.raises(ValueError, match='gt_paver.risk'):
+    samples[1].gt_paver.risk_target = torch.zeros(S + 1, T)
+    with pytest.raises(ValueError, match='gt_paver.risk_target'):
         model.loss(dict(imgs=make_imgs(2)), samples)
+
+
+def test_encoder_and_head_grids_must_agree(small_model_cfg):
+    cfg = copy.deepcopy(small_model_cfg)
+    cfg['paver_head']['bev_grid'] = dict(
+        point_cloud_range=[-51.2, -51.2, -5., 51.2, 51.2, 3.],
+        bev_hw=(20, 20))
+    with pytest.raises(ValueError) as err:
+        MODELS.build(cfg)
+    # Names both modules and the values that differ (not the equal size).
+    msg = str(err.value)
+    assert 'pts_bbox_head.bev_grid' in msg and 'paver_head.bev_grid' in msg
+    assert 'point_cloud_range' in msg and '-51.2' in msg
+    assert 'bev_hw' not in msg
+
+
+def test_targets_on_another_grid_are_refused(small_model_cfg, make_metas):
+    model = build(small_model_cfg)
+    samples = make_samples(make_metas, 2)
+    samples[1].set_metainfo(dict(
+        token='tok-b', bev_grid=dict(point_cloud_range=[-15., -30., -2., 15.,
+                                                        30., 2.],
+                                     bev_hw=[10, 10])))
+    with pytest.raises(ValueError, match=r'tok-b.*bev_hw \(20, 20\) != '
+                       r'\(10, 10\)'):
+        model.loss(dict(imgs=make_imgs(2)), samples)
+    samples = make_samples(make_metas, 1, bev_hw=(10, 20))
+    with pytest.raises(ValueError, match='corridor_mask is \\(10, 20\\)'):
+        model.loss(dict(imgs=make_imgs(1)), samples)

@@ -9,7 +9,7 @@ from mmdet3d.registry import MODELS
 from mmdet3d.utils import register_all_modules
 
 register_all_modules(init_default_scope=True)
-import projects.paver  # noqa: E402,F401
+import projects.paver.models  # noqa: E402,F401
 from projects.paver.models.encoders.paver_perception_transformer import \
     _first_camera_hw  # noqa: E402
 
@@ -19,23 +19,17 @@ EMBED = 64
 
 def small_bev_head(bev_h=6, bev_w=5, num_layers=1, num_levels=1):
     cfg = dict(
-        type='PaverBEVHead',
-        bev_h=bev_h,
-        bev_w=bev_w,
-        pc_range=PC_RANGE,
+        type='PaverBEVEncoder',
+        bev_grid=dict(point_cloud_range=PC_RANGE, bev_hw=(bev_h, bev_w)),
         embed_dims=EMBED,
         positional_encoding=dict(
-            type='mmdet.LearnedPositionalEncoding',
-            num_feats=EMBED // 2,
-            row_num_embed=bev_h,
-            col_num_embed=bev_w),
+            type='mmdet.LearnedPositionalEncoding', num_feats=EMBED // 2),
         transformer=dict(
             type='PaverPerceptionTransformer',
             embed_dims=EMBED,
             encoder=dict(
                 type='PaverBEVFormerEncoder',
                 num_layers=num_layers,
-                pc_range=PC_RANGE,
                 num_points_in_pillar=4,
                 transformerlayers=dict(
                     type='PaverBEVFormerLayer',
@@ -333,3 +327,25 @@ def test_cuda_kernel_path_matches_cpu(make_metas):
     torch.testing.assert_close(gpu.cpu(), cpu, atol=1e-4, rtol=1e-4)
     assert torch.isfinite(amp).all()
     torch.testing.assert_close(amp.float().cpu(), cpu, atol=5e-2, rtol=5e-2)
+
+
+def test_grid_fills_positional_encoding_and_encoder_range():
+    head = small_bev_head(bev_h=6, bev_w=5)
+    assert head.positional_encoding.row_embed.weight.shape == (6, EMBED // 2)
+    assert head.positional_encoding.col_embed.weight.shape == (5, EMBED // 2)
+    assert head.bev_embedding.weight.shape == (30, EMBED)
+    assert head.transformer.encoder.pc_range == PC_RANGE
+
+
+def test_config_value_that_contradicts_the_grid_is_refused():
+    cfg = dict(
+        type='PaverBEVEncoder',
+        bev_grid=dict(point_cloud_range=PC_RANGE, bev_hw=(6, 5)),
+        embed_dims=EMBED,
+        positional_encoding=dict(type='mmdet.LearnedPositionalEncoding',
+                                 num_feats=EMBED // 2, row_num_embed=5),
+        transformer=dict(type='PaverPerceptionTransformer'))
+    with pytest.raises(ValueError,
+                       match=r'positional_encoding.row_num_embed = 5 '
+                       r'disagrees with bev_grid \(6\)'):
+        MODELS.build(cfg)

@@ -1,6 +1,6 @@
 """Pack images, metadata and PAVER's targets for the model."""
 import inspect
-from typing import Dict, Sequence
+from typing import Sequence
 
 import numpy as np
 import torch
@@ -8,35 +8,33 @@ from mmengine.structures import BaseDataElement
 
 from mmdet3d.datasets.transforms import Pack3DDetInputs
 from mmdet3d.registry import TRANSFORMS
-
-# results key -> field of ``data_sample.gt_paver``, with its dtype.
-PAVER_TARGET_FIELDS: Dict[str, tuple] = {
-    'action_states': ('states', torch.float32),
-    'action_centers': ('centers', torch.float32),
-    'action_headings': ('headings', torch.float32),
-    'risk_target': ('risk', torch.float32),
-    'unknown_target': ('unknown', torch.float32),
-    'target_valid': ('valid', torch.bool),
-    'corridor_mask': ('corridor_mask', torch.bool),
-    'evidence_map': ('evidence_map', torch.uint8),
-}
+from projects.paver.structures.paver_targets import TARGET_FIELDS
 
 PAVER_META_KEYS = ('can_bus', 'lidar2ego', 'ego2global', 'ego_speed',
-                   'speed_source', 'token', 'scene_token', 'timestamp')
+                   'speed_source', 'token', 'scene_token', 'timestamp',
+                   'bev_grid')
 
 
 @TRANSFORMS.register_module()
 class PaverPack3DInputs(Pack3DDetInputs):
     """``Pack3DDetInputs`` plus PAVER's action targets.
 
-    The action and target keys present in ``results`` (see
-    ``PAVER_TARGET_FIELDS``) become tensors of ``data_sample.gt_paver``:
-    ``states`` (S, T, 4) float32 (ego frame x, y, psi, v), ``centers`` (S, T, 2)
-    float32 (LiDAR frame, m), ``headings`` (S, T) float32, ``risk`` and
-    ``unknown`` (S, T) float32 in [0, 1], ``valid`` (S, T) bool,
-    ``corridor_mask`` (H, W) bool, ``evidence_map`` (H, W) uint8. Everything
-    else is packed as by ``Pack3DDetInputs``; ``PAVER_META_KEYS`` are added to
-    the meta keys.
+    The target fields present in ``results`` (the table of
+    :mod:`projects.paver.structures.paver_targets`: ``action_states``,
+    ``action_centers``, ``action_headings``, ``risk_target``,
+    ``unknown_target``, ``target_valid``, ``corridor_mask``,
+    ``evidence_map``) become tensors of ``data_sample.gt_paver`` under the
+    same names, cast to the table's dtypes. Everything else is packed as by
+    ``Pack3DDetInputs``; ``PAVER_META_KEYS`` (with ``bev_grid``, the grid the
+    targets were built on) are added to the meta keys.
+
+    Required Keys:
+
+    - img (list[np.ndarray]): as for ``Pack3DDetInputs``.
+
+    Added Keys:
+
+    - data_samples.gt_paver (BaseDataElement): the target fields found.
 
     Args:
         keys (tuple[str]): Input keys, as for ``Pack3DDetInputs``.
@@ -54,9 +52,9 @@ class PaverPack3DInputs(Pack3DDetInputs):
 
     def pack_single_results(self, results: dict) -> dict:
         gt_paver = BaseDataElement()
-        for key, (field, dtype) in PAVER_TARGET_FIELDS.items():
-            if key in results:
-                value = results[key]
+        for field, dtype in TARGET_FIELDS.items():
+            if field in results:
+                value = results[field]
                 if not isinstance(value, torch.Tensor):
                     value = torch.from_numpy(np.ascontiguousarray(value))
                 gt_paver.set_field(value.to(dtype), field)

@@ -8,8 +8,8 @@ from torch import Tensor
 
 from mmdet3d.models.detectors import Base3DDetector
 from mmdet3d.registry import MODELS
-
-_GT_KEYS = ('states', 'centers', 'risk', 'unknown', 'valid', 'corridor_mask')
+from projects.paver.structures import BEVGrid
+from projects.paver.structures.paver_targets import HEAD_FIELDS, stack_targets
 
 
 @MODELS.register_module()
@@ -24,13 +24,19 @@ class PaverPretrainDetector(Base3DDetector):
     Inputs: ``batch_inputs_dict['imgs']`` (B, N, 3, H, W) from
     ``Det3DDataPreprocessor`` (6 views in VAD order), and data samples whose
     metainfo has ``lidar2img`` (N, 4, 4), ``img_shape`` and ``can_bus``
-    (18,) and whose ``gt_paver`` holds ``states`` (S, T, 4), ``centers``
-    (S, T, 2), ``risk``, ``unknown`` (S, T) float, ``valid`` (S, T) bool and
-    ``corridor_mask`` (H, W) bool.
+    (18,) and whose ``gt_paver`` holds the target fields of
+    :mod:`projects.paver.structures.paver_targets` (``action_states``
+    (S, T, 4), ``action_centers`` (S, T, 2), ``risk_target``,
+    ``unknown_target`` (S, T) float, ``target_valid`` (S, T) bool,
+    ``corridor_mask`` (H, W) bool).
+
+    The encoder and the PAVER head must share one BEV grid: checked when
+    the model is built, and against the grid each sample's targets were
+    built on (``metainfo['bev_grid']``) when a batch arrives.
 
     Args:
         img_backbone (dict): Image backbone (``mmdet.ResNet``).
-        pts_bbox_head (dict): :class:`PaverBEVHead` config.
+        pts_bbox_head (dict): :class:`PaverBEVEncoder` config.
         paver_head (dict): :class:`PaverHead` config.
         img_neck (dict, optional): Neck (``mmdet.FPN``).
         data_preprocessor (dict, optional): ``Det3DDataPreprocessor``.
@@ -50,6 +56,21 @@ class PaverPretrainDetector(Base3DDetector):
         self.img_neck = MODELS.build(img_neck) if img_neck else None
         self.pts_bbox_head = MODELS.build(pts_bbox_head)
         self.paver_head = MODELS.build(paver_head)
+        self.bev_grid: BEVGrid = self.pts_bbox_head.bev_grid
+        self.bev_grid.check_equal(self.paver_head.bev_grid,
+                                  'pts_bbox_head.bev_grid (encoder)',
+                                  'paver_head.bev_grid')
+
+    def _check_target_grid(self, batch_data_samples: Sequence) -> None:
+        """The targets must be built on the encoder's grid."""
+        for i, sample in enumerate(batch_data_samples):
+            grid = sample.metainfo.get('bev_grid')
+            if grid is None:
+                continue  # synthetic samples; shapes are checked below
+            token = sample.metainfo.get('token', f'#{i}')
+            self.bev_grid.check_equal(
+                grid, 'pts_bbox_head.bev_grid (encoder)',
+                f'the targets of sample {token} (pipeline bev_grid)')
 
     def extract_img_feat(self, imgs: Tensor) -> List[Tensor]:
         """Backbone + neck on all views.
@@ -94,39 +115,21 @@ class PaverPretrainDetector(Base3DDetector):
         return bev.permute(0, 2, 1).reshape(bs, channels, head.bev_h,
                                             head.bev_w)
 
-    def _gather_gt(self, batch_data_samples: Sequence,
-                   device: torch.device) -> Dict[str, Tensor]:
-        """Stack the per-sample ``gt_paver`` tensors to (B, ...)."""
-        out = {k: [] for k in _GT_KEYS}
-        for i, sample in enumerate(batch_data_samples):
-            if 'gt_paver' not in sample:
-                raise KeyError(f'PaverPretrainDetector: data sample {i} has '
-                               'no gt_paver (packed by PaverPack3DInputs)')
-            gt = sample.gt_paver
-            for k in _GT_KEYS:
-                if k not in gt:
-                    raise KeyError(f'PaverPretrainDetector: gt_paver of '
-                                   f'sample {i} has no "{k}"')
-                out[k].append(torch.as_tensor(gt.get(k)).to(device))
-        stacked = {}
-        for k, values in out.items():
-            shapes = {tuple(v.shape) for v in values}
-            if len(shapes) != 1:
-                raise ValueError(f'PaverPretrainDetector: gt_paver.{k} '
-                                 f'shapes differ across the batch: {shapes}')
-            stacked[k] = torch.stack(values)
-        stacked['valid'] = stacked['valid'].bool()
-        stacked['corridor_mask'] = stacked['corridor_mask'].bool()
-        return stacked
-
     def _head_forward(self, batch_inputs_dict: Dict[str, Tensor],
                       batch_data_samples: Sequence
                       ) -> Tuple[Tensor, Tensor, Dict[str, Tensor]]:
         metas = [s.metainfo for s in batch_data_samples]
         bev_feats = self.extract_feat(batch_inputs_dict, metas)
-        gt = self._gather_gt(batch_data_samples, bev_feats.device)
+        self._check_target_grid(batch_data_samples)
+        gt = stack_targets(batch_data_samples, HEAD_FIELDS, bev_feats.device)
+        mask_hw = tuple(gt['corridor_mask'].shape[1:])
+        if mask_hw != self.bev_grid.bev_hw:
+            raise ValueError(f'PaverPretrainDetector: gt_paver.corridor_mask '
+                             f'is {mask_hw}, the encoder grid is '
+                             f'{self.bev_grid.bev_hw} (H, W)')
         risk_logit, unknown_logit = self.paver_head(
-            bev_feats, gt['centers'], gt['states'], gt['corridor_mask'])
+            bev_feats, gt['action_centers'], gt['action_states'],
+            gt['corridor_mask'])
         return risk_logit, unknown_logit, gt
 
     def loss(self, batch_inputs_dict: Dict[str, Tensor],
@@ -139,8 +142,9 @@ class PaverPretrainDetector(Base3DDetector):
         """
         risk_logit, unknown_logit, gt = self._head_forward(
             batch_inputs_dict, batch_data_samples)
-        return self.paver_head.loss(risk_logit, unknown_logit, gt['risk'],
-                                    gt['unknown'], gt['valid'])
+        return self.paver_head.loss(risk_logit, unknown_logit,
+                                    gt['risk_target'], gt['unknown_target'],
+                                    gt['target_valid'])
 
     def parse_losses(self, losses: Dict[str, Tensor]) -> Tuple[Tensor, dict]:
         """mmengine's parse_losses, logging the whole distributed batch.
@@ -166,8 +170,9 @@ class PaverPretrainDetector(Base3DDetector):
         Returns:
             list: The input data samples, each with ``pred_paver``
             (``BaseDataElement`` on CPU): ``risk_logit``, ``unknown_logit``,
-            ``risk``, ``unknown`` (sigmoids), ``risk_target``,
-            ``unknown_target`` (S, T) float and ``valid`` (S, T) bool.
+            ``risk_score``, ``unknown_score`` (sigmoids), ``risk_target``,
+            ``unknown_target`` (S, T) float and ``target_valid`` (S, T)
+            bool.
         """
         risk_logit, unknown_logit, gt = self._head_forward(
             batch_inputs_dict, batch_data_samples)
@@ -177,11 +182,11 @@ class PaverPretrainDetector(Base3DDetector):
             sample.pred_paver = BaseDataElement(
                 risk_logit=risk_logit[i],
                 unknown_logit=unknown_logit[i],
-                risk=risk_logit[i].sigmoid(),
-                unknown=unknown_logit[i].sigmoid(),
-                risk_target=gt['risk'][i].detach().float().cpu(),
-                unknown_target=gt['unknown'][i].detach().float().cpu(),
-                valid=gt['valid'][i].cpu())
+                risk_score=risk_logit[i].sigmoid(),
+                unknown_score=unknown_logit[i].sigmoid(),
+                risk_target=gt['risk_target'][i].detach().float().cpu(),
+                unknown_target=gt['unknown_target'][i].detach().float().cpu(),
+                target_valid=gt['target_valid'][i].cpu())
         return batch_data_samples
 
     def _forward(self, batch_inputs_dict: Dict[str, Tensor],

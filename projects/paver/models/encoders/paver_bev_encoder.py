@@ -1,5 +1,6 @@
-"""The BEV part of VAD's ``pts_bbox_head``: queries, positional encoding and
-the perception transformer, without any task decoder."""
+"""The BEV encoder: VAD's BEV queries, positional encoding and perception
+transformer, mounted as ``pts_bbox_head`` without any task decoder."""
+import copy
 from typing import List, Optional, Sequence
 
 import torch
@@ -8,46 +9,56 @@ from mmengine.model import BaseModule
 from torch import Tensor
 
 from mmdet3d.registry import MODELS
+from projects.paver.structures import BEVGrid
+from projects.paver.structures.bev_grid import GridLike
 
 
 @MODELS.register_module()
-class PaverBEVHead(BaseModule):
+class PaverBEVEncoder(BaseModule):
     """Owns exactly the transferable BEV parameters of VAD's ``VADHead``.
 
-    Mounted as the detector's ``pts_bbox_head`` so the state-dict keys are
-    VAD's: ``bev_embedding.weight`` [H * W, C],
+    Mounted as the detector's ``pts_bbox_head`` so that the state-dict keys
+    are VAD's: ``bev_embedding.weight`` [H * W, C],
     ``positional_encoding.{row_embed,col_embed}.weight`` [H | W, C / 2] and
     ``transformer.*``. No object/map queries, branches or decoders are built.
 
+    The grid is given once: it sizes the BEV queries, fills the positional
+    encoding's ``row_num_embed`` / ``col_num_embed`` and the encoder's
+    ``pc_range`` when the configs leave them out, and must equal them when
+    they are given.
+
     Args:
-        bev_h (int): BEV rows H (along LiDAR y).
-        bev_w (int): BEV columns W (along LiDAR x).
+        bev_grid (dict | BEVGrid): The BEV grid, ``dict(point_cloud_range=
+            (6 values, LiDAR frame, m), bev_hw=(H, W))``.
         transformer (dict): :class:`PaverPerceptionTransformer` config.
         positional_encoding (dict): mmdet ``LearnedPositionalEncoding``
             config (channels 0..C/2-1 from columns (x), C/2.. from rows (y)).
-        pc_range (Sequence[float]): (x_min, y_min, z_min, x_max, y_max,
-            z_max), metres, LiDAR frame.
         embed_dims (int): Channels C. Defaults to 256.
         init_cfg (dict, optional): mmengine init config.
+
+    Raises:
+        ValueError: naming the config key whose grid differs from
+            ``bev_grid``.
     """
 
     def __init__(self,
-                 bev_h: int,
-                 bev_w: int,
+                 bev_grid: GridLike,
                  transformer: dict,
                  positional_encoding: dict,
-                 pc_range: Sequence[float] = (-15., -30., -2., 15., 30., 2.),
                  embed_dims: int = 256,
                  init_cfg: Optional[dict] = None) -> None:
         super().__init__(init_cfg)
-        self.bev_h = bev_h
-        self.bev_w = bev_w
+        self.bev_grid = BEVGrid.build(bev_grid)
+        self.bev_h, self.bev_w = self.bev_grid.bev_hw
         self.embed_dims = embed_dims
-        self.pc_range = tuple(float(v) for v in pc_range)
-        # VAD: real_w from x, real_h from y; grid_length = (dy, dx).
-        self.real_w = self.pc_range[3] - self.pc_range[0]
-        self.real_h = self.pc_range[4] - self.pc_range[1]
-        self.bev_embedding = nn.Embedding(bev_h * bev_w, embed_dims)
+        positional_encoding = _with_default(
+            positional_encoding, 'positional_encoding',
+            row_num_embed=self.bev_h, col_num_embed=self.bev_w)
+        transformer = copy.deepcopy(transformer)
+        transformer['encoder'] = _with_default(
+            transformer.get('encoder', {}), 'transformer.encoder',
+            pc_range=tuple(self.bev_grid.point_cloud_range))
+        self.bev_embedding = nn.Embedding(self.bev_grid.num_cells, embed_dims)
         self.positional_encoding = MODELS.build(positional_encoding)
         self.transformer = MODELS.build(transformer)
 
@@ -77,11 +88,31 @@ class PaverBEVHead(BaseModule):
         bev_mask = torch.zeros((bs, self.bev_h, self.bev_w),
                                device=bev_queries.device, dtype=dtype)
         bev_pos = self.positional_encoding(bev_mask).to(dtype)
+        dx, dy = self.bev_grid.cell_size
+        # VAD's grid_length is (real_h / bev_h, real_w / bev_w) = (dy, dx).
         return self.transformer.get_bev_features(
             mlvl_feats,
             bev_queries,
             self.bev_h,
             self.bev_w,
-            grid_length=(self.real_h / self.bev_h, self.real_w / self.bev_w),
+            grid_length=(dy, dx),
             bev_pos=bev_pos,
             img_metas=img_metas)
+
+
+def _with_default(cfg: dict, where: str, **values) -> dict:
+    """A copy of ``cfg`` with ``values`` filled in; a value the config
+    already states must be equal."""
+    cfg = copy.deepcopy(dict(cfg))
+    for key, value in values.items():
+        if key not in cfg:
+            cfg[key] = value
+            continue
+        given = cfg[key]
+        same = (tuple(float(v) for v in given) == tuple(value)
+                if isinstance(value, tuple) else given == value)
+        if not same:
+            raise ValueError(f'PaverBEVEncoder: {where}.{key} = {given!r} '
+                             f'disagrees with bev_grid ({value!r}); leave it '
+                             'out of the config, the grid sets it')
+    return cfg

@@ -34,7 +34,8 @@ class PaverBEVFormerEncoder(BaseModule):
         transformerlayers (dict | Sequence[dict]): Layer config(s).
         num_layers (int): Number of layers (3 Tiny, 6 Base).
         pc_range (Sequence[float]): (x_min, y_min, z_min, x_max, y_max,
-            z_max), metres, LiDAR frame.
+            z_max), metres, LiDAR frame; :class:`PaverBEVEncoder` fills it
+            from its ``bev_grid``.
         num_points_in_pillar (int): Pillar points D. Defaults to 4.
         return_intermediate (bool): Return every layer's output stacked.
         init_cfg (dict, optional): mmengine init config.
@@ -43,7 +44,7 @@ class PaverBEVFormerEncoder(BaseModule):
     def __init__(self,
                  transformerlayers: Union[dict, Sequence[dict]],
                  num_layers: int,
-                 pc_range: Sequence[float] = (-15., -30., -2., 15., 30., 2.),
+                 pc_range: Sequence[float],
                  num_points_in_pillar: int = 4,
                  return_intermediate: bool = False,
                  init_cfg: Optional[dict] = None) -> None:

@@ -1,0 +1,94 @@
+"""BEVGrid: the one definition of the BEV grid and its coordinates."""
+import numpy as np
+import pytest
+import torch
+
+from projects.paver.structures import BEVGrid
+
+VAD = ([-15., -30., -2., 15., 30., 2.], (100, 100))
+
+
+def test_cell_size_centres_and_extent_follow_vad_convention():
+    grid = BEVGrid(*VAD)
+    assert grid.cell_size == pytest.approx((0.3, 0.6))
+    assert grid.num_cells == 10000
+    assert grid.extent == (-15., 15., -30., 30.)
+    x, y = grid.cell_centers()
+    assert x.shape == y.shape == (100, 100)
+    # Rows are y (row 0 behind the car), columns are x; nothing flipped.
+    assert x[0, 0] == pytest.approx(-14.85) and y[0, 0] == pytest.approx(-29.7)
+    assert x[0, 99] == pytest.approx(14.85) and y[99, 0] == pytest.approx(29.7)
+    assert np.all(np.diff(x, axis=1) > 0) and np.all(np.diff(y, axis=0) > 0)
+
+
+def test_cell_units_and_grid_sample_coordinates():
+    grid = BEVGrid([-10., -20., -1., 10., 20., 3.], (50, 40))
+    u, v = grid.to_cell_units(np.array([-10., 0., 9.75]),
+                              np.array([-20., 0., 19.6]))
+    np.testing.assert_allclose(u, [0., 20., 39.5])
+    np.testing.assert_allclose(v, [0., 25., 49.5])
+    # grid_sample: the outer edges are -1 and 1; works on tensors too.
+    gx, gy = grid.to_grid_sample(torch.tensor([-10., 10., 0.]),
+                                 torch.tensor([-20., 20., 0.]))
+    assert isinstance(gx, torch.Tensor)
+    torch.testing.assert_close(gx, torch.tensor([-1., 1., 0.]))
+    torch.testing.assert_close(gy, torch.tensor([-1., 1., 0.]))
+    # A cell centre samples exactly that cell with align_corners=False.
+    x, y = grid.cell_centers()
+    feat = torch.arange(50 * 40, dtype=torch.float64).view(1, 1, 50, 40)
+    gx, gy = grid.to_grid_sample(torch.tensor(x[7, 3]), torch.tensor(y[7, 3]))
+    sampled = torch.nn.functional.grid_sample(
+        feat, torch.stack([gx, gy]).view(1, 1, 1, 2), align_corners=False)
+    assert sampled.item() == feat[0, 0, 7, 3].item()
+
+
+def test_contains_is_half_open():
+    grid = BEVGrid(*VAD)
+    inside = grid.contains(np.array([-15., 14.999, 15., 0.]),
+                           np.array([-30., 29.999, 0., 30.]))
+    np.testing.assert_array_equal(inside, [True, True, False, False])
+
+
+def test_forward_mask_uses_the_given_mount():
+    grid = BEVGrid(*VAD)
+    # LiDAR +y is ego +x, sensor 0.94 m ahead of the ego origin.
+    lidar2ego = np.array([[0., 1., 0., 0.94], [-1., 0., 0., 0.],
+                          [0., 0., 1., 1.84], [0., 0., 0., 1.]])
+    fwd = grid.forward_mask(lidar2ego)
+    _, y = grid.cell_centers()
+    np.testing.assert_array_equal(fwd, y + 0.94 > 0)
+    assert fwd[:, 0].sum() == 52  # rows 48..99: -29.7 + 0.6 * 48 = -0.9
+    with pytest.raises(ValueError, match=r'\(4, 4\)'):
+        grid.forward_mask(np.eye(3))
+
+
+def test_build_compare_and_round_trip():
+    grid = BEVGrid(*VAD)
+    assert BEVGrid.build(grid) is grid
+    assert BEVGrid.build(grid.to_dict()) == grid
+    assert grid.to_dict() == dict(point_cloud_range=VAD[0], bev_hw=[100, 100])
+    uniad = BEVGrid([-51.2, -51.2, -5., 51.2, 51.2, 3.], (100, 100))
+    assert uniad != grid and hash(BEVGrid(*VAD)) == hash(grid)
+    diffs = grid.differences(uniad)
+    assert len(diffs) == 1 and diffs[0].startswith('point_cloud_range')
+    with pytest.raises(ValueError, match=r'encoder vs targets: bev_hw '
+                       r'\(100, 100\) != \(200, 200\)'):
+        grid.check_equal(dict(point_cloud_range=VAD[0], bev_hw=(200, 200)),
+                         'encoder', 'targets')
+    grid.check_equal(BEVGrid(*VAD))  # equal: no error
+
+
+@pytest.mark.parametrize('pcr, hw, match', [
+    ([-15., -30., 15., 30.], (100, 100), '6 values|x_min, y_min, z_min'),
+    ([15., -30., -2., -15., 30., 2.], (100, 100), 'empty'),
+    ([-15., -30., -2., 15., 30., 2.], (0, 100), 'positive'),
+    ([-15., -30., -2., 15., 30., 2.], (100, 100.5), 'integers'),
+])
+def test_bad_grids_are_refused(pcr, hw, match):
+    with pytest.raises(ValueError, match=match):
+        BEVGrid(pcr, hw)
+
+
+def test_build_refuses_other_dicts():
+    with pytest.raises(ValueError, match='point_cloud_range=..., bev_hw'):
+        BEVGrid.build(dict(pc_range=VAD[0], bev_h=100, bev_w=100))
