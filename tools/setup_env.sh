@@ -24,7 +24,7 @@ STAMP="$VENV/.paver-env-ready"
 NSTEPS=6
 
 step() { printf '\033[1m[setup %s/%s]\033[0m %s\n' "$1" "$NSTEPS" "$2"; }
-stack_hash() { cat "$CONSTRAINTS" "$ROOT/requirements/runtime.txt" "$ROOT/setup.py" | sha256sum | cut -c1-16; }
+stack_hash() { cat "$CONSTRAINTS" "$ROOT"/requirements/{runtime,lint}.txt "$ROOT/setup.py" | sha256sum | cut -c1-16; }
 imports_ok() {
   "$VENV/bin/python" -c 'import mmcv.ops, mmdet.models, mmdet3d.models, projects.paver' \
     >/dev/null 2>&1
@@ -66,6 +66,7 @@ fi
 
 step 4 "mmdet 3.3.0, mmdet3d 1.4.0 and their runtime dependencies"
 "${PIP[@]}" install -q -c "$CONSTRAINTS" -r "$ROOT/requirements/runtime.txt"
+"${PIP[@]}" install -q -c "$CONSTRAINTS" -r "$ROOT/requirements/lint.txt"
 # --no-deps: their metadata would pull open3d and, through pip's resolver, a newer numpy.
 "${PIP[@]}" install -q --no-deps -c "$CONSTRAINTS" mmdet mmdet3d
 
