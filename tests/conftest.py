@@ -36,8 +36,9 @@ def nuscenes_demo_dir() -> str:
     """Folder of the real nuScenes frame (six images, one sweep, info file)."""
     info = osp.join(NUSCENES_DEMO_DIR, NUSCENES_DEMO_INFO)
     if not osp.isfile(info):
-        msg = (f'real nuScenes frame not found: {info} (set PAVER_NUSCENES_DEMO '
-               'to the folder holding it)')
+        msg = (
+            f'real nuScenes frame not found: {info} (set PAVER_NUSCENES_DEMO '
+            'to the folder holding it)')
         if _in_ci():
             pytest.fail(msg)
         pytest.skip(msg)
@@ -80,10 +81,11 @@ def load_tool(name: str):
 def demo_root(tmp_path_factory) -> str:
     """The built-in demo scene (seed 0, DEMO_FRAMES keyframes), generated
     once per session; info files are written elsewhere (see demo_scene)."""
+    from projects.paver.demo import generate_demo_scene
     root = tmp_path_factory.getbasetemp() / 'paver_demo'
     if not (root / 'demo_meta.json').is_file():
-        load_tool('create_demo_data').main(
-            ['--out', str(root), '--num-frames', str(DEMO_FRAMES), '--quiet'])
+        generate_demo_scene(
+            str(root), seed=0, num_frames=DEMO_FRAMES, verbose=False)
     return str(root)
 
 
@@ -95,17 +97,25 @@ def demo_scene(demo_root, tmp_path_factory) -> dict:
     entries are absolute paths of the train / val / no-CAN train files.
     """
     import json
+
+    from projects.paver.dataset_converters import convert_nuscenes
     base = tmp_path_factory.getbasetemp()
-    converter = load_tool('create_data')
-    args = ['--root', demo_root, '--version', 'v1.0-mini', '--quiet']
-    for folder, extra in (('paver_demo_infos', []),
-                          ('paver_demo_infos_no_can', ['--no-can-bus'])):
+    # The CAN bus expansion sits in the demo root (tools/create_data.py
+    # looks there first); an empty list ignores it.
+    for folder, can_roots in (('paver_demo_infos', [demo_root]),
+                              ('paver_demo_infos_no_can', [])):
         if not (base / folder / DEMO_INFO_VAL).is_file():
-            converter.main(args + ['--out-dir', str(base / folder), *extra])
+            convert_nuscenes(
+                demo_root,
+                'v1.0-mini',
+                str(base / folder),
+                can_roots,
+                verbose=False)
     with open(osp.join(demo_root, 'demo_meta.json')) as f:
         meta = json.load(f)
     return dict(
-        root=demo_root, meta=meta,
+        root=demo_root,
+        meta=meta,
         infos=str(base / 'paver_demo_infos' / DEMO_INFO_TRAIN),
         infos_val=str(base / 'paver_demo_infos' / DEMO_INFO_VAL),
         infos_no_can=str(base / 'paver_demo_infos_no_can' / DEMO_INFO_TRAIN))

@@ -1,4 +1,5 @@
-"""tools/create_data.py: VAD-format infos from the demo scene through nuscenes-devkit."""
+"""VAD-format infos from the demo scene through nuscenes-devkit
+(projects.paver.dataset_converters and its command line, tools/create_data.py)."""
 import json
 import os
 import os.path as osp
@@ -12,8 +13,9 @@ from pyquaternion import Quaternion
 from tests.conftest import DEMO_FRAMES as NUM_FRAMES
 from tests.conftest import load_tool
 
-VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK', 'CAM_BACK_LEFT',
-               'CAM_BACK_RIGHT')
+# VAD's nuScenes camera order, stated here independently of the package.
+VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
+               'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
 VAD_KEYS = ('lidar_path', 'token', 'prev', 'next', 'frame_idx', 'scene_token', 'timestamp',
             'can_bus', 'lidar2ego_translation', 'lidar2ego_rotation', 'ego2global_translation',
             'ego2global_rotation', 'cams', 'sweeps', 'gt_ego_lcf_feat', 'gt_boxes', 'gt_names',
@@ -23,6 +25,7 @@ CAM_KEYS = ('data_path', 'type', 'sample_data_token', 'sensor2ego_translation',
             'sensor2lidar_rotation', 'sensor2lidar_translation', 'cam_intrinsic')
 
 
+# The command line, loaded as the script it is (tools/ is not a package).
 converter = load_tool('create_data')
 
 

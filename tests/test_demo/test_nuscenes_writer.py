@@ -1,4 +1,5 @@
-"""tools/create_demo_data.py: the synthetic demo scene in nuScenes layout."""
+"""The synthetic demo scene in nuScenes layout (projects.paver.demo) and its
+command line, tools/create_demo_data.py."""
 import glob
 import hashlib
 import json
@@ -11,11 +12,14 @@ import numpy as np
 import pytest
 from pyquaternion import Quaternion
 
+from projects.paver.demo.scene_layout import build_world
 from tests.conftest import DEMO_FRAMES as NUM_FRAMES
 from tests.conftest import load_tool
 
-VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK', 'CAM_BACK_LEFT',
-               'CAM_BACK_RIGHT')
+# VAD's nuScenes camera order, stated here independently of the package.
+VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
+               'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
+# The command line, loaded as the script it is (tools/ is not a package).
 demo_tool = load_tool('create_demo_data')
 
 
@@ -263,10 +267,10 @@ def test_deterministic_and_replaces_a_previous_demo(tmp_path, demo):
 
 
 def test_seed_changes_the_traffic():
-    a, b = demo_tool.build_world(0), demo_tool.build_world(1)
+    a, b = build_world(0), build_world(1)
     assert [x['s0'] for x in a['agents']] != [x['s0'] for x in b['agents']]
     assert [x['speed'] for x in a['agents']] == [x['speed'] for x in b['agents']]
-    assert demo_tool.build_world(0) == a
+    assert build_world(0) == a
 
 
 def test_refuses_a_foreign_folder_and_bad_arguments(tmp_path):
