@@ -23,19 +23,15 @@ import os
 import os.path as osp
 import pickle
 import resource
-import sys
 import time
 from typing import List
 
 import numpy as np
 import torch
 
-ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
+from projects.paver.structures import VAD_CAMERA_ORDER
 
-CAMS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
-        'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
+ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 DEMO_INFO = osp.join(ROOT, '..', 'shared', 'data', 'nuscenes_demo',
                      'n015-2018-07-24-11-22-45+0800.pkl')
 
@@ -71,7 +67,7 @@ def lidar2img_from_info(path: str, scale: float) -> np.ndarray:
     with open(path, 'rb') as f:
         info = pickle.load(f)['data_list'][0]
     mats = []
-    for cam in CAMS:
+    for cam in VAD_CAMERA_ORDER:
         k = np.eye(4)
         k[:3, :3] = np.asarray(info['images'][cam]['cam2img'])
         mats.append(np.diag([scale, scale, 1, 1]) @ k @ np.asarray(
@@ -113,11 +109,11 @@ def make_batch(args, device, bev_hw, generator):
         centers = torch.rand(s, t, 2, generator=generator) * torch.tensor(
             [6., 25.]) + torch.tensor([-3., 0.])  # ahead of the car
         ds.gt_paver = BaseDataElement(
-            states=torch.randn(s, t, 4, generator=generator),
-            centers=centers,
-            risk=torch.rand(s, t, generator=generator),
-            unknown=torch.rand(s, t, generator=generator),
-            valid=torch.ones(s, t, dtype=torch.bool),
+            action_states=torch.randn(s, t, 4, generator=generator),
+            action_centers=centers,
+            risk_target=torch.rand(s, t, generator=generator),
+            unknown_target=torch.rand(s, t, generator=generator),
+            target_valid=torch.ones(s, t, dtype=torch.bool),
             corridor_mask=torch.rand(*bev_hw, generator=generator) < 0.03)
         samples.append(ds.to(device))
     imgs = torch.randn(args.batch, 6, 3, *args.img_hw, generator=generator,
@@ -141,7 +137,9 @@ def main() -> None:
     from mmdet3d.registry import MODELS
     from mmdet3d.utils import register_all_modules
     register_all_modules(init_default_scope=True)
-    import projects.paver  # noqa: F401
+    import projects.paver.models  # noqa: F401  (registers PAVER's modules)
+    from projects.paver.structures.paver_targets import (HEAD_FIELDS,
+                                                         stack_targets)
 
     device = args.device
     if device == 'cuda':
@@ -150,7 +148,7 @@ def main() -> None:
     cfg = Config.fromfile(args.config)
     model = MODELS.build(cfg.model).to(device).train()
     head = model.paver_head
-    bev_hw = (model.pts_bbox_head.bev_h, model.pts_bbox_head.bev_w)
+    bev_hw = model.bev_grid.bev_hw
     gen = torch.Generator().manual_seed(0)
     inputs, samples, calib = make_batch(args, device, bev_hw, gen)
     params = [p for p in model.parameters() if p.requires_grad]
@@ -187,7 +185,7 @@ def main() -> None:
 
     # The PAVER head alone, on detached BEV features of this batch.
     metas = [s.metainfo for s in samples]
-    gt = model._gather_gt(samples, torch.device(device))
+    gt = stack_targets(samples, HEAD_FIELDS, torch.device(device))
     with torch.no_grad(), autocast():
         bev = model.extract_feat(inputs, metas)
     head_times = []
@@ -197,9 +195,10 @@ def main() -> None:
         sync(device)
         t0 = time.perf_counter()
         with autocast():
-            r, u = head(feats, gt['centers'], gt['states'],
+            r, u = head(feats, gt['action_centers'], gt['action_states'],
                         gt['corridor_mask'])
-            hl = head.loss(r, u, gt['risk'], gt['unknown'], gt['valid'])
+            hl = head.loss(r, u, gt['risk_target'], gt['unknown_target'],
+                           gt['target_valid'])
         scaler.scale(sum(hl.values())).backward()
         sync(device)
         if it >= args.warmup:
