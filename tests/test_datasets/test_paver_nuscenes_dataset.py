@@ -187,6 +187,75 @@ def test_speed_sources(tmp_path, nuscenes_demo_dir, nuscenes_demo_info):
     np.testing.assert_allclose(dataset.get_data_info(1)['can_bus'][13:16], [7.2, 0.1, 0])
 
 
+def _with_can_speed(infos, value):
+    """Sample 1 gets a CAN record whose speed is ``value``."""
+    infos[1]['can_bus'] = np.r_[np.zeros(7), [0.1, 0.0, 9.8], np.zeros(3),
+                                [7.2, 0.1, 0.0], [0.0, 0.0]]
+    infos[1]['gt_ego_lcf_feat'] = [7.2, 0.1, 0, 0, 0, 4.084, 1.85, value, 0]
+    return infos
+
+
+@pytest.mark.parametrize('value, reason', [
+    (float('nan'), 'not finite'), (float('inf'), 'not finite'),
+    (-5.0, 'negative'), (80.0, 'implausible'),
+])
+def test_unusable_can_speed_falls_back_and_says_why(
+        tmp_path, nuscenes_demo_dir, nuscenes_demo_info, value, reason):
+    infos = _with_can_speed(_vad_infos_from_real(
+        nuscenes_demo_info['data_list'][0], nuscenes_demo_dir), value)
+    dataset = PaverNuScenesDataset(
+        ann_file=_write(tmp_path, dict(infos=infos, metadata={})))
+    info = dataset.get_data_info(1)
+    # Its neighbours are 0.5 s away: the pose speed (about 6 m/s) is used.
+    assert info['speed_source'] == 'ego_pose'
+    assert info['ego_speed'] == pytest.approx(6.0, abs=0.1)
+    assert reason in info['speed_fallback']
+    assert 'gt_ego_lcf_feat[7]' in info['speed_fallback']
+    assert dataset.get_data_info(0)['speed_fallback'] == ''
+
+
+def test_non_numeric_can_speed_is_an_error(tmp_path, nuscenes_demo_dir,
+                                           nuscenes_demo_info):
+    infos = _with_can_speed(_vad_infos_from_real(
+        nuscenes_demo_info['data_list'][0], nuscenes_demo_dir), '7.5')
+    path = _write(tmp_path, dict(infos=infos, metadata={}))
+    with pytest.raises(TypeError) as err:
+        PaverNuScenesDataset(ann_file=path)
+    msg = str(err.value)
+    assert path in msg and infos[1]['token'] in msg
+    assert "gt_ego_lcf_feat[7]" in msg and "'7.5'" in msg
+
+
+def test_implausible_pose_speed_falls_back_to_default(
+        tmp_path, nuscenes_demo_dir, nuscenes_demo_info):
+    infos = _vad_infos_from_real(nuscenes_demo_info['data_list'][0],
+                                 nuscenes_demo_dir)
+    for i, info in enumerate(infos):  # 40 m per 0.5 s = 80 m/s
+        info['ego2global_translation'] = np.array([40.0 * i, 0.0, 0.0])
+    dataset = PaverNuScenesDataset(
+        ann_file=_write(tmp_path, dict(infos=infos, metadata={})),
+        default_speed=4.0)
+    info = dataset.get_data_info(1)
+    assert (info['speed_source'], info['ego_speed']) == ('default', 4.0)
+    assert 'ego_pose implausible (80 m/s' in info['speed_fallback']
+
+
+@pytest.mark.parametrize('speed', [-1.0, float('nan'), 60.0])
+def test_bad_default_speed_is_refused(tmp_path, speed):
+    with pytest.raises(ValueError, match='default_speed'):
+        PaverNuScenesDataset(ann_file=str(tmp_path / 'x.pkl'),
+                             default_speed=speed)
+
+
+@pytest.mark.parametrize('content', [dict(infos=[], metadata={}),
+                                     dict(metainfo={}, data_list=[])])
+def test_empty_info_list_names_the_file(tmp_path, content):
+    path = _write(tmp_path, content)
+    with pytest.raises(ValueError, match='lists no samples') as err:
+        PaverNuScenesDataset(ann_file=path)
+    assert path in str(err.value)
+
+
 def test_unknown_format_names_both(tmp_path):
     path = _write(tmp_path, dict(samples=[]))
     with pytest.raises(ValueError, match=r'(?s)infos.*data_list') as err:

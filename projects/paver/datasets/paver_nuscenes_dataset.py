@@ -1,16 +1,39 @@
 """nuScenes keyframes for PAVER pretraining, from VAD or mmdet3d v1.1 info files."""
+import logging
 import os.path as osp
 from typing import Callable, List, Sequence, Union
 
 import mmengine
 import numpy as np
 from mmengine.dataset import BaseDataset
+from mmengine.logging import print_log
 from pyquaternion import Quaternion
 
 from mmdet3d.registry import DATASETS
 from projects.paver.structures import VAD_CAMERA_ORDER
 
 SPEED_SOURCES = ('can_bus', 'ego_pose', 'default')
+
+
+def _speed_problem(value: object, max_speed: float) -> str:
+    """Why ``value`` is not a usable ego speed (m/s); '' when it is.
+
+    Raises:
+        TypeError: for a value that is not a real number (a string, None,
+            a bool): the info file is corrupt, no fallback hides that.
+    """
+    if isinstance(value, (bool, str, bytes)) or not isinstance(
+            value, (int, float, np.integer, np.floating)):
+        raise TypeError(f'a speed must be a real number, got {value!r} '
+                        f'({type(value).__name__})')
+    value = float(value)
+    if not np.isfinite(value):
+        return f'not finite ({value})'
+    if value < 0:
+        return f'negative ({value:g} m/s: reversing)'
+    if value > max_speed:
+        return f'implausible ({value:g} m/s > max_speed {max_speed:g})'
+    return ''
 
 _FORMAT_HELP = (
     "expected either VAD's info format, dict(infos=[...], metadata=...) as "
@@ -74,7 +97,19 @@ class PaverNuScenesDataset(BaseDataset):
     - ``ego_speed`` (float, m/s) and ``speed_source``: ``'can_bus'`` (VAD's
       ``gt_ego_lcf_feat[7]``, or the CAN velocity norm), ``'ego_pose'``
       (distance between neighbouring ego poses of the same scene over their
-      time difference) or ``'default'`` (``default_speed``).
+      time difference) or ``'default'`` (``default_speed``), and
+      ``speed_fallback``: why earlier sources were passed over ('' when the
+      first available source was used).
+
+    Ego speed rules, one per kind of bad value (the rollouts assume a
+    forward-driving ego at a plausible speed):
+
+    - not a real number (a string such as ``"7.5"``, None): ``TypeError``
+      naming the info file, the sample and the key; the file is corrupt.
+    - NaN or inf, negative (reversing), or above ``max_speed``: that source
+      is skipped and the next one is used (CAN bus -> ego poses ->
+      ``default_speed``); ``speed_fallback`` says which value was skipped
+      and why, and loading logs how many samples fell back.
 
     Args:
         ann_file (str): Info file path (relative to ``data_root`` unless
@@ -87,6 +122,9 @@ class PaverNuScenesDataset(BaseDataset):
         default_speed (float): Ego speed (m/s) when neither the CAN bus nor
             neighbouring poses give one. 5 m/s is a typical urban speed at
             which the rule-based rollouts still span the forward corridor.
+        max_speed (float): Largest plausible ego speed (m/s); 50 m/s is
+            180 km/h, and at 80 m/s every rollout leaves the 30 m forward
+            range within one step (no valid target entry).
         max_pose_gap (float): Largest time gap (s) between two keyframes for
             their pose difference to count as a speed measurement; nuScenes
             keyframes are 0.5 s apart.
@@ -103,13 +141,17 @@ class PaverNuScenesDataset(BaseDataset):
                  data_root: str = '',
                  pipeline: Sequence[Union[dict, Callable]] = (),
                  default_speed: float = 5.0,
+                 max_speed: float = 50.0,
                  max_pose_gap: float = 0.75,
                  check_files: bool = True,
                  test_mode: bool = False,
                  **kwargs) -> None:
-        if default_speed < 0:
-            raise ValueError(f'default_speed must be >= 0 m/s, got {default_speed}')
+        problem = _speed_problem(default_speed, max_speed)
+        if problem:
+            raise ValueError(f'PaverNuScenesDataset: default_speed is '
+                             f'{problem}')
         self.default_speed = float(default_speed)
+        self.max_speed = float(max_speed)
         self.max_pose_gap = float(max_pose_gap)
         self.check_files = check_files
         super().__init__(
@@ -141,7 +183,17 @@ class PaverNuScenesDataset(BaseDataset):
                      if isinstance(annotations, dict) else type(annotations))
             raise ValueError(f'{self.ann_file}: unknown info format (found '
                              f'{found}); {_FORMAT_HELP}')
+        if not samples:
+            raise ValueError(f'{self.ann_file}: the info file lists no '
+                             'samples (an empty split?)')
         self._assign_speeds(samples)
+        fallbacks = [s for s in samples if s['speed_fallback']]
+        if fallbacks:
+            print_log(
+                f'{self.ann_file}: {len(fallbacks)} of {len(samples)} '
+                'samples skipped an unusable ego speed, e.g. sample '
+                f"{fallbacks[0]['token']}: {fallbacks[0]['speed_fallback']}",
+                logger='current', level=logging.WARNING)
         return samples
 
     def _resolve(self, path: str) -> str:
@@ -205,10 +257,19 @@ class PaverNuScenesDataset(BaseDataset):
         sample['_can_speed'] = None
         if np.any(raw_can[7:16] != 0):
             lcf = info.get('gt_ego_lcf_feat')
-            speed = (float(lcf[7]) if lcf is not None and len(lcf) > 7 else
-                     float(np.linalg.norm(raw_can[13:15])))
-            if np.isfinite(speed):
-                sample['_can_speed'] = abs(speed)
+            if lcf is not None and len(lcf) > 7:
+                key, speed = 'gt_ego_lcf_feat[7]', lcf[7]
+            else:
+                key, speed = 'can_bus[13:15]', float(
+                    np.linalg.norm(raw_can[13:15]))
+            if isinstance(speed, np.ndarray) and speed.shape == ():
+                speed = speed.item()
+            try:
+                _speed_problem(speed, self.max_speed)
+            except TypeError as err:
+                raise TypeError(f'{self.ann_file}: sample {token}: {key}: '
+                                f'{err}') from None
+            sample['_can_speed'] = (key, speed)
         return sample
 
     def _parse_mmdet3d(self, info: dict) -> dict:
@@ -264,9 +325,15 @@ class PaverNuScenesDataset(BaseDataset):
         for rank, idx in enumerate(order):
             sample = samples[idx]
             can_speed = sample.pop('_can_speed')
+            skipped = []
             if can_speed is not None:
-                sample['ego_speed'], sample['speed_source'] = can_speed, 'can_bus'
-                continue
+                key, value = can_speed
+                problem = _speed_problem(value, self.max_speed)
+                if not problem:
+                    sample.update(ego_speed=float(value),
+                                  speed_source='can_bus', speed_fallback='')
+                    continue
+                skipped.append(f'can_bus ({key}) {problem}')
             neighbours = [by_token.get(sample['prev']), by_token.get(sample['next'])]
             if not (sample['prev'] or sample['next']):
                 neighbours = [
@@ -282,12 +349,17 @@ class PaverNuScenesDataset(BaseDataset):
                 if 0 < dt <= self.max_pose_gap:
                     dxy = other['ego2global'][:2, 3] - sample['ego2global'][:2, 3]
                     speeds.append(float(np.linalg.norm(dxy)) / dt)
-            if speeds:
-                sample['ego_speed'], sample['speed_source'] = (
-                    float(np.mean(speeds)), 'ego_pose')
+            pose_speed = float(np.mean(speeds)) if speeds else None
+            problem = ('' if pose_speed is None else _speed_problem(
+                pose_speed, self.max_speed))
+            if pose_speed is not None and not problem:
+                sample.update(ego_speed=pose_speed, speed_source='ego_pose')
             else:
-                sample['ego_speed'], sample['speed_source'] = (
-                    self.default_speed, 'default')
+                if problem:
+                    skipped.append(f'ego_pose {problem}')
+                sample.update(ego_speed=self.default_speed,
+                              speed_source='default')
+            sample['speed_fallback'] = '; '.join(skipped)
 
     # ------------------------------------------------------------------ get
     def get_data_info(self, idx: int) -> dict:

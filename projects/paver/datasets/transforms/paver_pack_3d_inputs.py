@@ -11,8 +11,8 @@ from mmdet3d.registry import TRANSFORMS
 from projects.paver.structures.paver_targets import TARGET_FIELDS
 
 PAVER_META_KEYS = ('can_bus', 'lidar2ego', 'ego2global', 'ego_speed',
-                   'speed_source', 'token', 'scene_token', 'timestamp',
-                   'bev_grid')
+                   'speed_source', 'speed_fallback', 'token', 'scene_token',
+                   'timestamp', 'bev_grid')
 
 
 @TRANSFORMS.register_module()

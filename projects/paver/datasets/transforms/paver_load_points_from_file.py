@@ -1,0 +1,54 @@
+"""mmdet3d's ``LoadPointsFromFile`` with an error that names a bad file."""
+import numpy as np
+
+from mmdet3d.datasets.transforms import LoadPointsFromFile
+from mmdet3d.registry import TRANSFORMS
+
+
+@TRANSFORMS.register_module()
+class PaverLoadPointsFromFile(LoadPointsFromFile):
+    """``LoadPointsFromFile`` that refuses a sweep whose size does not fit.
+
+    A ``.bin`` sweep holds ``load_dim`` float32 values per point; a file
+    whose size is not a multiple of ``4 * load_dim`` bytes is truncated or
+    of another layout (numpy would report only "cannot reshape").
+
+    Required Keys:
+
+    - lidar_points (dict): ``lidar_path`` (str).
+
+    Added Keys:
+
+    - points (LiDARPoints): as ``LoadPointsFromFile``.
+
+    Args:
+        **kwargs: As for ``LoadPointsFromFile``.
+
+    Raises:
+        ValueError: naming the file, its size and ``load_dim``, and the
+            sample token when the results carry one.
+    """
+
+    def _load_points(self, pts_filename: str) -> np.ndarray:
+        points = super()._load_points(pts_filename)
+        if points.size % self.load_dim:
+            nbytes = points.size * points.itemsize
+            raise ValueError(
+                f'{pts_filename}: {nbytes} bytes is not a whole number of '
+                f'points of load_dim={self.load_dim} float32 values '
+                f'({4 * self.load_dim} bytes each); the file is truncated or '
+                'has another layout')
+        return points
+
+    def transform(self, results: dict) -> dict:
+        try:
+            return super().transform(results)
+        except ValueError as err:
+            token = results.get('token')
+            if token is None or str(token) in str(err):
+                raise
+            raise ValueError(f'sample {token}: {err}') from None
+
+    def __repr__(self) -> str:
+        return (f'{self.__class__.__name__}(load_dim={self.load_dim}, '
+                f'use_dim={self.use_dim}, coord_type={self.coord_type!r})')
