@@ -1,34 +1,37 @@
 """PaverVisualizationHook with a fake runner around a reduced-size real
-PaverPretrainDetector: when it draws, what the picture holds, where it goes
-(work dir, LocalVisBackend, TensorBoard), and that training state is kept."""
+PaverPretrainDetector: when it draws, where it goes (work dir,
+LocalVisBackend, TensorBoard), and that training state is kept. The
+picture's content: tests/test_visualization/test_paver_sample_renderer.py."""
 import copy
-import glob
-import os.path as osp
-import types
-from unittest import mock
-
 import cv2
+import glob
 import numpy as np
+import os.path as osp
 import pytest
 import torch
+import types
 from mmengine.config import Config
 from mmengine.structures import BaseDataElement
 from mmengine.visualization import Visualizer
+from unittest import mock
 
 from mmdet3d.registry import HOOKS, MODELS
 from mmdet3d.structures import Det3DDataSample
 from mmdet3d.utils import register_all_modules
+from projects.paver.analysis.frozen_runner import config_bev_grid
+from projects.paver.engine import PaverVisualizationHook
+from projects.paver.structures import NOMINAL_LIDAR2EGO, BEVGrid
 
 register_all_modules(init_default_scope=True)
-import projects.paver  # noqa: E402,F401
-from projects.paver.engine import PaverVisualizationHook  # noqa: E402
-from projects.paver.engine.hooks.paver_visualization_hook import \
-    render_paver_sample  # noqa: E402
+import projects.paver.models  # noqa: E402,F401
 
 PROJECT_ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-TINY_CFG = osp.join(PROJECT_ROOT, 'configs', 'paver', '_base_', 'models', 'paver_vad-tiny.py')
+TINY_CFG = osp.join(PROJECT_ROOT, 'configs', 'paver', '_base_', 'models',
+                    'paver_vad-tiny.py')
 IMG_HW, BEV, S, T = (64, 96), 20, 4, 3
-PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+# VAD-Tiny's range at BEV x BEV cells.
+GRID = BEVGrid(
+    config_bev_grid(Config.fromfile(TINY_CFG)).point_cloud_range, (BEV, BEV))
 # Rendered size: 2.5 in per panel x 5.6 in at 80 dpi.
 FULL_SHAPE, TARGETS_ONLY_SHAPE = (448, 1000, 3), (448, 600, 3)
 
@@ -40,9 +43,13 @@ def model():
     cfg['img_backbone'].update(depth=18)
     cfg['img_neck'].update(in_channels=[512])
     head = cfg['pts_bbox_head']
-    head.update(bev_h=BEV, bev_w=BEV)
-    head['positional_encoding'].update(row_num_embed=BEV, col_num_embed=BEV)
+    head['bev_grid'] = GRID.to_dict()
+    # The encoder fills these from its grid.
+    for key in ('row_num_embed', 'col_num_embed'):
+        head['positional_encoding'].pop(key, None)
+    head['transformer']['encoder'].pop('pc_range', None)
     head['transformer']['encoder']['num_layers'] = 2
+    cfg['paver_head']['bev_grid'] = GRID.to_dict()
     torch.manual_seed(0)
     net = MODELS.build(cfg)
     net.init_weights()
@@ -53,7 +60,8 @@ def _rig() -> list:
     """lidar2img of six pinhole cameras at the LiDAR origin, VAD order."""
     h, w = IMG_HW
     f = (w / 2) / np.tan(np.deg2rad(35.0))
-    k = np.array([[f, 0, w / 2, 0], [0, f, h / 2, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    k = np.array([[f, 0, w / 2, 0], [0, f, h / 2, 0], [0, 0, 1, 0],
+                  [0, 0, 0, 1]])
     mats = []
     for yaw in np.deg2rad((90., 35., 145., 270., 215., 325.)):
         l2c = np.eye(4)
@@ -65,63 +73,65 @@ def _rig() -> list:
 
 def _sample(seed: int, occupied: bool = True) -> Det3DDataSample:
     g = torch.Generator().manual_seed(seed)
-    l2e = np.array([[0., 1., 0., 0.94], [-1., 0., 0., 0.], [0., 0., 1., 1.84], [0, 0, 0, 1.]])
-    ds = Det3DDataSample(metainfo=dict(lidar2img=_rig(), img_shape=[IMG_HW] * 6,
-                                       can_bus=np.zeros(18), lidar2ego=l2e,
-                                       token=f'tok{seed}'))
+    l2e = NOMINAL_LIDAR2EGO.copy()
+    ds = Det3DDataSample(
+        metainfo=dict(
+            lidar2img=_rig(),
+            img_shape=[IMG_HW] * 6,
+            can_bus=np.zeros(18),
+            lidar2ego=l2e,
+            token=f'tok{seed}'))
     evidence = torch.ones(BEV, BEV, dtype=torch.uint8)  # FREE
     if occupied:
         evidence[12:, :] = 2  # the far half OCCUPIED
     evidence[:4] = 0  # UNKNOWN behind
     corridor = torch.zeros(BEV, BEV, dtype=torch.bool)
     corridor[10:16, 8:12] = True
-    centers = torch.stack(torch.meshgrid(torch.linspace(-3, 3, S), torch.linspace(2, 20, T),
-                                         indexing='ij'), -1)
+    centers = torch.stack(
+        torch.meshgrid(
+            torch.linspace(-3, 3, S), torch.linspace(2, 20, T), indexing='ij'),
+        -1)
     ds.gt_paver = BaseDataElement(
-        states=torch.randn(S, T, 4, generator=g), centers=centers,
-        headings=torch.full((S, T), np.pi / 2), risk=torch.rand(S, T, generator=g),
-        unknown=torch.rand(S, T, generator=g), valid=torch.rand(S, T, generator=g) > 0.2,
-        corridor_mask=corridor, evidence_map=evidence)
+        action_states=torch.randn(S, T, 4, generator=g),
+        action_centers=centers,
+        action_headings=torch.full((S, T), np.pi / 2),
+        risk_target=torch.rand(S, T, generator=g),
+        unknown_target=torch.rand(S, T, generator=g),
+        target_valid=torch.rand(S, T, generator=g) > 0.2,
+        corridor_mask=corridor,
+        evidence_map=evidence)
     return ds
 
 
 def _batch(bs: int = 2) -> dict:
     g = torch.Generator().manual_seed(1)
-    imgs = [torch.randint(0, 256, (6, 3, *IMG_HW), dtype=torch.uint8, generator=g)
-            for _ in range(bs)]
-    return dict(inputs=dict(img=imgs), data_samples=[_sample(i) for i in range(bs)])
+    imgs = [
+        torch.randint(0, 256, (6, 3, *IMG_HW), dtype=torch.uint8, generator=g)
+        for _ in range(bs)
+    ]
+    return dict(
+        inputs=dict(img=imgs), data_samples=[_sample(i) for i in range(bs)])
 
 
-def _runner(model, tmp_path, it: int, backends=(dict(type='LocalVisBackend'), )):
-    vis = Visualizer(name=f'paver_vis_test_{tmp_path.name}_{it}',
-                     vis_backends=list(backends), save_dir=str(tmp_path / 'vis'))
-    return types.SimpleNamespace(model=model, work_dir=str(tmp_path), iter=it, visualizer=vis)
-
-
-def _count(img: np.ndarray, rgb, tol: int = 12) -> int:
-    return int((np.abs(img.astype(int) - rgb).max(-1) <= tol).sum())
-
-
-def test_render_content():
-    gt = {k: v for k, v in _sample(0).gt_paver.items()}
-    img = render_paver_sample(gt, None, PCR, title='t')
-    assert img.shape == TARGETS_ONLY_SHAPE and img.dtype == np.uint8
-    free = render_paver_sample(dict(gt, evidence_map=_sample(0, occupied=False)
-                                    .gt_paver.evidence_map), None, PCR)
-    # The occupied half shows as #111111 in every panel (faded in two).
-    assert _count(img, (17, 17, 17)) > _count(free, (17, 17, 17)) + 2000
-    # The corridor tint (cyan over white) and the plasma colours are there.
-    tinted = np.array([255, 255, 255]) * 0.55 + np.array([0, 191, 217]) * 0.45
-    assert _count(img, tinted, 20) > 100
-    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200
-    with pytest.raises(KeyError, match='corridor_mask'):
-        render_paver_sample({k: v for k, v in gt.items() if k != 'corridor_mask'})
-    with pytest.raises(ValueError, match=r'\(S, T, 2\)'):
-        render_paver_sample(dict(gt, centers=torch.zeros(S, T, 3)))
+def _runner(model,
+            tmp_path,
+            it: int,
+            backends=(dict(type='LocalVisBackend'), )):
+    vis = Visualizer(
+        name=f'paver_vis_test_{tmp_path.name}_{it}',
+        vis_backends=list(backends),
+        save_dir=str(tmp_path / 'vis'))
+    return types.SimpleNamespace(
+        model=model, work_dir=str(tmp_path), iter=it, visualizer=vis)
 
 
 def test_train_iteration_picture_and_model_state(model, tmp_path):
-    hook = HOOKS.build(dict(type='PaverVisualizationHook', interval=10, sample_index=1))
+    hook = HOOKS.build(
+        dict(
+            type='PaverVisualizationHook',
+            bev_grid=GRID.to_dict(),
+            interval=10,
+            sample_index=1))
     batch = _batch()
     model.train()
     params = {k: v.clone() for k, v in model.state_dict().items()}
@@ -129,8 +139,9 @@ def test_train_iteration_picture_and_model_state(model, tmp_path):
     modes = [m.training for m in model.modules()]
     # runner.iter 8 -> iteration 9: nothing; runner.iter 9 -> iteration 10.
     runner = _runner(model, tmp_path, 8)
-    with mock.patch.object(runner.visualizer, 'add_image',
-                           wraps=runner.visualizer.add_image) as add:
+    with mock.patch.object(
+            runner.visualizer, 'add_image',
+            wraps=runner.visualizer.add_image) as add:
         hook.after_train_iter(runner, 0, batch)
         assert add.call_count == 0
         runner.iter = 9
@@ -141,8 +152,11 @@ def test_train_iteration_picture_and_model_state(model, tmp_path):
     assert image.shape == FULL_SHAPE and image.dtype == np.uint8
     png = cv2.imread(str(tmp_path / 'paver_vis' / 'train_iter_0000010.png'))
     np.testing.assert_array_equal(png[..., ::-1], image)  # written as RGB
-    local = cv2.imread(str(tmp_path / 'vis' / 'vis_data' / 'vis_image' / 'paver_train_10.png'))
-    np.testing.assert_array_equal(local, png)  # LocalVisBackend got the same picture
+    local = cv2.imread(
+        str(tmp_path / 'vis' / 'vis_data' / 'vis_image' /
+            'paver_train_10.png'))
+    np.testing.assert_array_equal(local,
+                                  png)  # LocalVisBackend got the same picture
     # Training state untouched: mode, parameters, buffers, no gradients, and
     # no prediction written into the training batch.
     assert model.training and [m.training for m in model.modules()] == modes
@@ -153,40 +167,52 @@ def test_train_iteration_picture_and_model_state(model, tmp_path):
 
 
 def test_predictions_are_the_models(model, tmp_path):
-    hook = PaverVisualizationHook(interval=1)
+    hook = PaverVisualizationHook(GRID, interval=1)
     batch = _batch()
     pred = hook._predict(types.SimpleNamespace(model=model), batch, 1)
     model.eval()
     with torch.no_grad():
-        direct = model.test_step(dict(inputs=dict(img=batch['inputs']['img'][1:]),
-                                      data_samples=[copy.deepcopy(batch['data_samples'][1])]))
+        direct = model.test_step(
+            dict(
+                inputs=dict(img=batch['inputs']['img'][1:]),
+                data_samples=[copy.deepcopy(batch['data_samples'][1])]))
     model.train()
-    assert pred.risk.shape == (S, T)
-    torch.testing.assert_close(pred.risk_logit, direct[0].pred_paver.risk_logit)
-    torch.testing.assert_close(pred.unknown, direct[0].pred_paver.unknown)
+    assert pred.risk_score.shape == (S, T)
+    torch.testing.assert_close(pred.risk_logit,
+                               direct[0].pred_paver.risk_logit)
+    torch.testing.assert_close(pred.unknown_score,
+                               direct[0].pred_paver.unknown_score)
 
 
 def test_val_pictures_from_the_outputs(model, tmp_path):
-    hook = PaverVisualizationHook(interval=0, val_interval=2, max_val_images=1)
+    hook = PaverVisualizationHook(
+        GRID, interval=0, val_interval=2, max_val_images=1)
     runner = _runner(model, tmp_path, 30)
     outputs = [_sample(3)]
     outputs[0].pred_paver = BaseDataElement(
-        risk=torch.full((S, T), 0.5), unknown=torch.full((S, T), 0.5),
-        risk_logit=torch.zeros(S, T), unknown_logit=torch.zeros(S, T))
+        risk_score=torch.full((S, T), 0.5),
+        unknown_score=torch.full((S, T), 0.5),
+        risk_logit=torch.zeros(S, T),
+        unknown_logit=torch.zeros(S, T))
     with mock.patch.object(runner.visualizer, 'add_image') as add:
-        hook.after_train_iter(runner, 0, _batch())  # interval 0: never in training
+        hook.after_train_iter(runner, 0,
+                              _batch())  # interval 0: never in training
         hook.before_val_epoch(runner)
-        for batch_idx in range(5):  # batches 0, 2, 4 qualify; one picture per run
+        for batch_idx in range(
+                5):  # batches 0, 2, 4 qualify; one picture per run
             hook.after_val_iter(runner, batch_idx, None, outputs)
         hook.before_val_epoch(runner)
         hook.after_val_iter(runner, 2, None, outputs)
-    assert [c.args[0] for c in add.call_args_list] == ['paver_val_batch0', 'paver_val_batch2']
+    assert [c.args[0] for c in add.call_args_list
+            ] == ['paver_val_batch0', 'paver_val_batch2']
     assert all(c.kwargs == dict(step=30) for c in add.call_args_list)
     files = sorted(glob.glob(str(tmp_path / 'paver_vis' / 'val_*.png')))
-    assert [osp.basename(f) for f in files] == ['val_iter_0000030_batch_00000.png',
-                                                'val_iter_0000030_batch_00002.png']
+    assert [osp.basename(f) for f in files] == [
+        'val_iter_0000030_batch_00000.png', 'val_iter_0000030_batch_00002.png'
+    ]
     assert cv2.imread(files[0]).shape == FULL_SHAPE
-    # Predictions without logits and a sample without them: fewer titles, no crash.
+    # Predictions without logits and a sample without them: fewer titles, no
+    # crash.
     del outputs[0].pred_paver
     hook.before_test_epoch(runner)
     with mock.patch.object(runner.visualizer, 'add_image') as add:
@@ -196,23 +222,37 @@ def test_val_pictures_from_the_outputs(model, tmp_path):
 
 def test_tensorboard_backend(model, tmp_path):
     pytest.importorskip('tensorboard')
-    hook = PaverVisualizationHook(interval=1, with_predictions=False, out_dir=None)
-    runner = _runner(model, tmp_path, 0, (dict(type='TensorboardVisBackend'), ))
+    hook = PaverVisualizationHook(
+        GRID, interval=1, with_predictions=False, out_dir=None)
+    runner = _runner(model, tmp_path, 0,
+                     (dict(type='TensorboardVisBackend'), ))
     hook.after_train_iter(runner, 0, _batch(1))
     runner.visualizer.close()
-    events = glob.glob(str(tmp_path / 'vis' / '**' / 'events.out.tfevents.*'), recursive=True)
+    events = glob.glob(
+        str(tmp_path / 'vis' / '**' / 'events.out.tfevents.*'), recursive=True)
     assert events and osp.getsize(events[0]) > 10000  # the PNG is inside
-    assert not osp.exists(tmp_path / 'paver_vis')  # out_dir=None: backends only
+    assert not osp.exists(
+        tmp_path / 'paver_vis')  # out_dir=None: backends only
 
 
 def test_bad_input():
     with pytest.raises(ValueError, match='interval'):
-        PaverVisualizationHook(interval=-1)
+        PaverVisualizationHook(GRID, interval=-1)
     with pytest.raises(ValueError, match='point_cloud_range'):
-        PaverVisualizationHook(point_cloud_range=(0, 1))
-    hook = PaverVisualizationHook(interval=1, with_predictions=False)
+        PaverVisualizationHook(dict(point_cloud_range=(0, 1), bev_hw=(2, 2)))
+    with pytest.raises(TypeError, match='bev_grid'):
+        PaverVisualizationHook(interval=1)  # no default grid
+    hook = PaverVisualizationHook(GRID, interval=1, with_predictions=False)
     batch = _batch(1)
     del batch['data_samples'][0].gt_paver
-    runner = types.SimpleNamespace(iter=0, work_dir='.', visualizer=None, model=None)
-    with pytest.raises(KeyError, match='gt_paver'):
+    runner = types.SimpleNamespace(
+        iter=0, work_dir='.', visualizer=None, model=None)
+    with pytest.raises(KeyError, match='training data sample.*gt_paver'):
         hook.after_train_iter(runner, 0, batch)
+    # Maps on another grid than the hook's: named, not drawn stretched.
+    other = PaverVisualizationHook(
+        BEVGrid(GRID.point_cloud_range, (10, 10)),
+        interval=1,
+        with_predictions=False)
+    with pytest.raises(ValueError, match=r'\(20, 20\).*\(10, 10\)'):
+        other.after_train_iter(runner, 0, _batch(1))
