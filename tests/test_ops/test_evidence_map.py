@@ -8,14 +8,19 @@ import pytest
 from projects.paver.ops.evidence_map import (FREE, OCCUPIED, RETURN_GROUND,
                                              RETURN_OBSTACLE, RETURN_SKIP,
                                              UNKNOWN, build_evidence_map,
-                                             classify_returns,
-                                             metric_to_cell_units,
-                                             trace_evidence)
-from projects.paver.ops.ground_estimate import (lowest_return_ground,
+                                             classify_returns, trace_evidence)
+from projects.paver.ops.ground_estimate import (ground_grid_shape,
+                                                lowest_return_ground,
                                                 slope_limited_envelope)
+from projects.paver.ops.return_rules import ReturnRules
+from projects.paver.structures import BEVGrid
 
 PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
 NO_BOX = (1e9, 1e9, 1e9, 1e9)  # self_box that holds nothing
+
+
+def _grid(hw, pcr=PCR):
+    return BEVGrid(pcr, hw)
 
 
 # --------------------------------------------------------------------------
@@ -83,16 +88,21 @@ def _cells(grid, value):
 # ---------------------------------------------------------------- reference
 @pytest.mark.parametrize('hw', [(100, 100), (200, 200)])
 def test_kernel_matches_reference_on_real_sweep(nuscenes_demo_sweep, hw):
-    u, v, codes, _ = classify_returns(nuscenes_demo_sweep, PCR, hw)
+    u, v, codes, _ = classify_returns(nuscenes_demo_sweep, _grid(hw))
     assert (codes != RETURN_SKIP).sum() > 15000
-    origin = tuple(float(a) for a in metric_to_cell_units(0.0, 0.0, PCR, hw))
+    origin = tuple(float(a) for a in _grid(hw).to_cell_units(0.0, 0.0))
     assert origin == (hw[1] / 2, hw[0] / 2)  # the sensor sits on a corner
     kernel = trace_evidence(u, v, codes, origin, hw)
     np.testing.assert_array_equal(kernel, reference_trace(u, v, codes, origin,
                                                           hw))
     # and the full wrapper is the same map
     np.testing.assert_array_equal(
-        build_evidence_map(nuscenes_demo_sweep, PCR, hw), kernel)
+        build_evidence_map(nuscenes_demo_sweep, _grid(hw)), kernel)
+    # a config dict is the same grid
+    np.testing.assert_array_equal(
+        build_evidence_map(nuscenes_demo_sweep,
+                           dict(point_cloud_range=list(PCR), bev_hw=hw)),
+        kernel)
 
 
 @pytest.mark.parametrize('seed', [0, 1, 2])
@@ -168,9 +178,9 @@ def test_off_centre_sensor_and_non_square_cells():
     # (cell units (1.5, 0.5)); the ray is the diagonal u: 1.5 -> 5.5,
     # v: 0.5 -> 3.5 in cell units: slope 3/4.
     pts = np.array([(2.5, 4.5, -1.8), (2.5, 4.5, -0.5)], np.float64)
-    kw = dict(min_range=0.0, self_box=NO_BOX)
-    grid = build_evidence_map(pts, pcr, (4, 6), sensor_origin=(-1.5, -4.5),
-                              **kw)
+    kw = dict(rules=ReturnRules(min_range=0.0, self_box=NO_BOX))
+    grid = build_evidence_map(pts, _grid((4, 6), pcr),
+                              sensor_origin=(-1.5, -4.5), **kw)
     u0, v0, u1, v1 = 1.5, 0.5, 5.5, 3.5
     expected = reference_crossed_cells(u0, v0, u1, v1, 4, 6)
     assert expected == {(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4),
@@ -178,7 +188,7 @@ def test_off_centre_sensor_and_non_square_cells():
     assert _cells(grid, OCCUPIED) == {(3, 5)}
     assert _cells(grid, FREE) == expected - {(3, 5)}
     # a dense ground carpet frees more but never occupies
-    grid = build_evidence_map(np.array(ground), pcr, (4, 6),
+    grid = build_evidence_map(np.array(ground), _grid((4, 6), pcr),
                               sensor_origin=(-1.5, -4.5), **kw)
     assert _cells(grid, OCCUPIED) == set()
     assert (grid == FREE).all()
@@ -244,15 +254,16 @@ def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
                                np.linspace(0.1, 1.0, 6)), -1).reshape(-1, 3)
     box[:, 2] += -1.84 + 0.4
     pts = np.concatenate([np.c_[xy, z], box])
-    grid = build_evidence_map(pts, PCR, (100, 100))
+    grid = build_evidence_map(pts, _grid((100, 100)))
     rows, cols = np.nonzero(grid == OCCUPIED)
     y = -30 + (rows + 0.5) * 0.6
     x = -15 + (cols + 0.5) * 0.3
     assert len(rows) > 0
     assert np.all(np.abs(y - 10.0) < 0.6) and np.all(np.abs(x) < 1.2)
     # a fixed threshold (ground at -1.84 m everywhere) would paint the road
-    _, _, codes, _ = classify_returns(pts, PCR, (100, 100),
-                                      ground_max_slope=0.0, ground_cell=100)
+    _, _, codes, _ = classify_returns(
+        pts, _grid((100, 100)),
+        rules=dict(ground_max_slope=0.0, ground_cell=100))
     assert (codes[:6000] == RETURN_OBSTACLE).sum() > 1000
 
 
@@ -266,7 +277,7 @@ def test_valid_return_rules():
         [np.nan, 1.0, 0.0],
         [np.inf, 1.0, 0.0],
     ])
-    _, _, codes, _ = classify_returns(pts, PCR, (100, 100))
+    _, _, codes, _ = classify_returns(pts, _grid((100, 100)))
     assert codes.tolist() == [
         RETURN_SKIP, RETURN_SKIP, RETURN_GROUND, RETURN_OBSTACLE, RETURN_SKIP,
         RETURN_SKIP, RETURN_SKIP
@@ -282,15 +293,37 @@ def test_valid_return_rules():
 ])
 def test_bad_input_gives_all_unknown(pts):
     for hw in [(100, 100), (7, 13)]:
-        grid = build_evidence_map(pts, PCR, hw)
+        grid = build_evidence_map(pts, _grid(hw))
         assert grid.shape == hw and grid.dtype == np.uint8
         assert (grid == UNKNOWN).all()
 
 
 def test_argument_errors():
     with pytest.raises(ValueError, match='points_xyz'):
-        build_evidence_map(np.zeros((4, 2)), PCR, (10, 10))
+        build_evidence_map(np.zeros((4, 2)), _grid((10, 10)))
     with pytest.raises(ValueError, match='point_cloud_range'):
-        build_evidence_map(np.zeros((1, 3)), (0, 0, 1), (10, 10))
+        build_evidence_map(np.zeros((1, 3)),
+                           dict(point_cloud_range=(0, 0, 1), bev_hw=(10, 10)))
     with pytest.raises(ValueError, match='bev_hw'):
-        build_evidence_map(np.zeros((1, 3)), PCR, (0, 10))
+        build_evidence_map(np.zeros((1, 3)),
+                           dict(point_cloud_range=PCR, bev_hw=(0, 10)))
+    with pytest.raises(ValueError, match='bev_hw'):
+        trace_evidence(np.zeros(1), np.zeros(1), np.zeros(1, np.int8),
+                       (0.0, 0.0), (10, ))
+    with pytest.raises(ValueError, match='sensor_origin'):
+        build_evidence_map(np.zeros((1, 3)), _grid((10, 10)),
+                           sensor_origin=(0.0, 0.0, 1.8))
+    with pytest.raises(ValueError, match='ground_cell'):
+        build_evidence_map(np.zeros((1, 3)), _grid((10, 10)),
+                           rules=dict(ground_cell=0.0))
+
+
+def test_ground_grid_covers_the_bev_range_plus_margin():
+    # 30 m + 2 x 10 m = 50 columns, 60 m + 20 m = 80 rows of 1 m cells
+    assert ground_grid_shape(_grid((100, 100)), 1.0, 10.0) == (80, 50)
+    # partial cells round up; a margin-free tiny grid keeps one cell
+    assert ground_grid_shape(_grid((7, 3)), 0.7, 0.0) == (86, 43)
+    assert ground_grid_shape(
+        BEVGrid((0., 0., 0., 0.1, 0.1, 1.), (2, 2)), 5.0, 0.0) == (1, 1)
+    with pytest.raises(ValueError, match='cell'):
+        ground_grid_shape(_grid((10, 10)), 0.0, 1.0)

@@ -1,15 +1,19 @@
-"""PAVER ops."""
+"""PAVER ops: numpy / numba kernels of the targets (no torch, no mmdet3d).
+
+The evidence codes are the ones of :mod:`projects.paver.structures`,
+re-exported here for the kernels' callers.
+"""
 from .action_rollout import (control_families, ego_poses_to_lidar,
                              rollout_controls, tile_controls)
 from .action_targets import action_targets, lateral_query_points, query_cells
 from .evidence_map import (FREE, OCCUPIED, UNKNOWN, build_evidence_map,
-                           classify_returns, metric_to_cell_units,
-                           trace_evidence)
+                           classify_returns, trace_evidence)
 from .ground_estimate import lowest_return_ground, slope_limited_envelope
+from .return_rules import ReturnRules
 
 __all__ = [
-    'UNKNOWN', 'FREE', 'OCCUPIED', 'build_evidence_map', 'classify_returns',
-    'metric_to_cell_units', 'trace_evidence', 'lowest_return_ground',
+    'UNKNOWN', 'FREE', 'OCCUPIED', 'ReturnRules', 'build_evidence_map',
+    'classify_returns', 'trace_evidence', 'lowest_return_ground',
     'slope_limited_envelope', 'control_families', 'tile_controls',
     'rollout_controls', 'ego_poses_to_lidar', 'lateral_query_points',
     'query_cells', 'action_targets'

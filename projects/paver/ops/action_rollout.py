@@ -1,8 +1,8 @@
 """Rule-based ego motions: control families, rollout, LiDAR-frame poses.
 
-SPEC section 2. Ego frame: +x forward, +y left, yaw ``psi`` counter-clockwise
-from +x, origin at the rear axle on the ground. LiDAR frame: +x right, +y
-forward; ``lidar2ego`` (4 x 4) maps LiDAR coordinates to ego coordinates, so
+docs/method.md section 2. Ego frame: +x forward, +y left, yaw ``psi``
+counter-clockwise from +x, origin at the rear axle on the ground. LiDAR frame:
++x right, +y forward; ``lidar2ego`` (4 x 4) maps LiDAR coordinates to ego coordinates, so
 ego -> LiDAR uses its inverse.
 """
 from typing import Sequence, Tuple
@@ -53,7 +53,8 @@ def tile_controls(families: np.ndarray, num_slots: int) -> np.ndarray:
 
 def rollout_controls(v0: float, accels: np.ndarray, yaw_rates: np.ndarray,
                      num_steps: int, dt: float) -> np.ndarray:
-    """Roll constant controls out from the current speed (SPEC section 2).
+    """Roll constant controls out from the current speed (docs/method.md,
+    section 2).
 
     ``v_t = max(0, v0 + a t dt)``, ``psi_t = w t dt``,
     ``x_t = sum_{j<=t} v_j cos(psi_j) dt``, ``y_t = sum_{j<=t} v_j sin(psi_j)

@@ -1,4 +1,4 @@
-"""Sparse action targets from the evidence map (SPEC section 4).
+"""Sparse action targets from the evidence map (docs/method.md section 4).
 
 Queries ``p_k = (x_bar, y_bar) + d_k * (-sin psi_bar, cos psi_bar)`` across
 the vehicle width at every action state (LiDAR frame). A query is in range
@@ -9,7 +9,8 @@ from typing import Sequence, Tuple
 
 import numpy as np
 
-from .evidence_map import OCCUPIED, UNKNOWN, metric_to_cell_units
+from projects.paver.structures.bev_grid import BEVGrid, GridLike
+from projects.paver.structures.conventions import OCCUPIED, UNKNOWN
 
 __all__ = ['lateral_query_points', 'query_cells', 'action_targets']
 
@@ -34,32 +35,31 @@ def lateral_query_points(centers: np.ndarray, headings: np.ndarray,
     return centers[..., None, :] + d[:, None] * normal[..., None, :]
 
 
-def query_cells(query_points: np.ndarray, point_cloud_range: Sequence[float],
-                bev_hw: Sequence[int]) -> Tuple[np.ndarray, ...]:
+def query_cells(query_points: np.ndarray,
+                bev_grid: GridLike) -> Tuple[np.ndarray, ...]:
     """Grid cells of queries and which of them are in range.
 
     Args:
         query_points (np.ndarray): (..., 2) LiDAR-frame x, y, metres.
-        point_cloud_range (Sequence[float]): BEV range (6 or 4 values).
-        bev_hw (Sequence[int]): Grid ``(H, W)``.
+        bev_grid (dict | BEVGrid): The BEV grid.
 
     Returns:
         tuple: ``rows`` (...) int64, ``cols`` (...) int64 (0 where out of
         range), ``in_range`` (...) bool. NaN queries are out of range.
     """
+    grid = BEVGrid.build(bev_grid)
     q = np.asarray(query_points, dtype=np.float64)
-    u, v = metric_to_cell_units(q[..., 0], q[..., 1], point_cloud_range,
-                                bev_hw)
-    h, w = int(bev_hw[0]), int(bev_hw[1])
-    in_range = (u >= 0) & (u < w) & (v >= 0) & (v < h)  # False for NaN
+    u, v = grid.to_cell_units(q[..., 0], q[..., 1])
+    # In cell units, not metres: the same test as the evidence kernel's.
+    in_range = (u >= 0) & (u < grid.w) & (v >= 0) & (v < grid.h)  # NaN: out
     cols = np.where(in_range, np.floor(np.where(in_range, u, 0)), 0)
     rows = np.where(in_range, np.floor(np.where(in_range, v, 0)), 0)
     return rows.astype(np.int64), cols.astype(np.int64), in_range
 
 
-def action_targets(evidence_map: np.ndarray, query_points: np.ndarray,
-                   point_cloud_range: Sequence[float]
-                   ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def action_targets(
+    evidence_map: np.ndarray, query_points: np.ndarray, bev_grid: GridLike
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Risk / unknown ratios, validity and the corridor mask.
 
     ``r = |{k in V: E_k = OCCUPIED}| / |V|``, ``u = |{k in V: E_k =
@@ -69,22 +69,23 @@ def action_targets(evidence_map: np.ndarray, query_points: np.ndarray,
     Args:
         evidence_map (np.ndarray): uint8 (H, W) UNKNOWN / FREE / OCCUPIED.
         query_points (np.ndarray): (S, T, K, 2) LiDAR-frame x, y, metres.
-        point_cloud_range (Sequence[float]): BEV range of ``evidence_map``.
+        bev_grid (dict | BEVGrid): The grid of ``evidence_map``; its
+            ``bev_hw`` must be the map's shape.
 
     Returns:
         tuple: ``risk`` (S, T) float32 in [0, 1], ``unknown`` (S, T) float32
         in [0, 1], ``valid`` (S, T) bool, ``corridor_mask`` (H, W) bool (the
         union of the cells of every in-range query).
     """
+    grid = BEVGrid.build(bev_grid)
     evidence_map = np.asarray(evidence_map)
-    if evidence_map.ndim != 2:
-        raise ValueError('evidence_map must be (H, W), got '
-                         f'{evidence_map.shape}')
+    if evidence_map.shape != grid.bev_hw:
+        raise ValueError(f'evidence_map has shape {evidence_map.shape}, its '
+                         f'grid {grid} needs (H, W) = {grid.bev_hw}')
     q = np.asarray(query_points, dtype=np.float64)
     if q.ndim != 4 or q.shape[-1] != 2:
         raise ValueError(f'query_points must be (S, T, K, 2), got {q.shape}')
-    rows, cols, in_range = query_cells(q, point_cloud_range,
-                                       evidence_map.shape)
+    rows, cols, in_range = query_cells(q, grid)
     values = evidence_map[rows, cols]  # (S, T, K); junk where out of range
     n_valid = in_range.sum(axis=-1)  # (S, T)
     n_occ = (in_range & (values == OCCUPIED)).sum(axis=-1)

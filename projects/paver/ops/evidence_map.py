@@ -1,12 +1,14 @@
 """LiDAR evidence map: exact 2D ray traversal on the BEV grid (numba).
 
-Grid (SPEC section 1): LiDAR frame, +x right, +y forward; array ``(H, W)``,
-rows index y, columns index x; cell ``(row, col)`` covers the half-open box
+Grid (docs/method.md section 1, ``projects.paver.structures.BEVGrid``): LiDAR
+frame, +x right, +y forward; array ``(H, W)``, rows index y, columns index x;
+cell ``(row, col)`` covers the half-open box
 ``[x_min + col * dx, x_min + (col + 1) * dx) x [y_min + row * dy, ...)`` with
 ``dx = (x_max - x_min) / W``, ``dy = (y_max - y_min) / H``.
 
 Everything below the wrapper works in *cell units*, ``u = (x - x_min) /
-(x_max - x_min) * W`` and ``v = (y - y_min) / (y_max - y_min) * H``, where
+(x_max - x_min) * W`` and ``v = (y - y_min) / (y_max - y_min) * H``
+(:meth:`BEVGrid.to_cell_units`, the kernels use the same expression), where
 cells are unit squares, so non-square metric cells need no special case. (The
 division before the multiplication keeps the nuScenes sensor origin exactly on
 the cell corner ``(50, 50)`` / ``(100, 100)``.)
@@ -34,18 +36,16 @@ from typing import Sequence, Tuple, Union
 import numpy as np
 from numba import njit
 
+from projects.paver.structures.bev_grid import BEVGrid, GridLike
+from projects.paver.structures.conventions import FREE, OCCUPIED, UNKNOWN
 from .ground_estimate import ground_grid_shape, slope_limited_envelope
+from .return_rules import ReturnRules, RulesLike
 
 __all__ = [
     'UNKNOWN', 'FREE', 'OCCUPIED', 'RETURN_SKIP', 'RETURN_GROUND',
-    'RETURN_OBSTACLE', 'RETURN_DEFAULTS', 'metric_to_cell_units',
-    'trace_evidence', 'classify_returns', 'build_evidence_map'
+    'RETURN_OBSTACLE', 'ReturnRules', 'trace_evidence', 'classify_returns',
+    'build_evidence_map'
 ]
-
-#: Evidence map values, dtype uint8.
-UNKNOWN = 0
-FREE = 1
-OCCUPIED = 2
 
 #: Per-return classes (int8) of :func:`classify_returns`.
 RETURN_SKIP = 0  # not used at all (non-finite, self-return, too high)
@@ -53,50 +53,6 @@ RETURN_GROUND = 1  # frees its ray, endpoint cell included
 RETURN_OBSTACLE = 2  # frees its ray, endpoint cell OCCUPIED
 
 ArrayLike = Union[np.ndarray, Sequence[Sequence[float]]]
-
-
-def _xy_range(point_cloud_range: Sequence[float]) -> Tuple[float, ...]:
-    """``(x_min, y_min, x_max, y_max)`` from a 6- or 4-element range."""
-    pcr = tuple(float(v) for v in point_cloud_range)
-    if len(pcr) == 6:
-        x_min, y_min, _, x_max, y_max, _ = pcr
-    elif len(pcr) == 4:
-        x_min, y_min, x_max, y_max = pcr
-    else:
-        raise ValueError('point_cloud_range must be (x_min, y_min, z_min, '
-                         'x_max, y_max, z_max) or (x_min, y_min, x_max, '
-                         f'y_max), got {point_cloud_range!r}')
-    if not (x_max > x_min and y_max > y_min):
-        raise ValueError(f'point_cloud_range is empty in x or y: {pcr}')
-    return x_min, y_min, x_max, y_max
-
-
-def _grid_hw(bev_hw: Sequence[int]) -> Tuple[int, int]:
-    hw = tuple(int(v) for v in bev_hw)
-    if len(hw) != 2 or hw[0] <= 0 or hw[1] <= 0:
-        raise ValueError(f'bev_hw must be (H, W) with H, W > 0, got {bev_hw!r}')
-    return hw
-
-
-def metric_to_cell_units(x: np.ndarray, y: np.ndarray,
-                         point_cloud_range: Sequence[float],
-                         bev_hw: Sequence[int]) -> Tuple[np.ndarray, np.ndarray]:
-    """LiDAR-frame metres to continuous cell units ``(u, v)``.
-
-    Args:
-        x, y (np.ndarray): Coordinates, LiDAR frame, metres, any shape.
-        point_cloud_range (Sequence[float]): BEV range, 6 or 4 values.
-        bev_hw (Sequence[int]): Grid ``(H, W)``.
-
-    Returns:
-        tuple[np.ndarray, np.ndarray]: float64 ``u`` (column units, ``[0, W)``
-        inside) and ``v`` (row units, ``[0, H)`` inside), same shape as x.
-    """
-    x_min, y_min, x_max, y_max = _xy_range(point_cloud_range)
-    h, w = _grid_hw(bev_hw)
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    return (x - x_min) / (x_max - x_min) * w, (y - y_min) / (y_max - y_min) * h
 
 
 @njit(cache=True)
@@ -206,7 +162,11 @@ def trace_evidence(u: np.ndarray, v: np.ndarray, codes: np.ndarray,
     Returns:
         np.ndarray: uint8 (H, W) of UNKNOWN / FREE / OCCUPIED.
     """
-    h, w = _grid_hw(bev_hw)
+    hw = tuple(int(n) for n in bev_hw)
+    if len(hw) != 2 or min(hw) <= 0:
+        raise ValueError('trace_evidence: bev_hw must be (H, W) with H, W > '
+                         f'0, got {tuple(bev_hw)!r}')
+    h, w = hw
     u = np.ascontiguousarray(u, dtype=np.float64)
     v = np.ascontiguousarray(v, dtype=np.float64)
     codes = np.ascontiguousarray(codes, dtype=np.int8)
@@ -295,27 +255,12 @@ def _evidence_fused(points: np.ndarray, x_min: float, y_min: float,
     return _trace_all(u, v, codes, u0, v0, h, w)
 
 
-#: Defaults of the valid-return and ground rules (why: classify_returns).
-RETURN_DEFAULTS = dict(
-    min_range=2.0,
-    self_box=(-1.0, -1.8, 1.0, 2.7),
-    obstacle_height=0.3,
-    max_height=2.0,
-    ground_cell=1.0,
-    ground_max_slope=0.06,
-    ground_margin=10.0)
-_D = RETURN_DEFAULTS
-
-
-def _kernel_args(points_xyz: ArrayLike, point_cloud_range: Sequence[float],
-                 bev_hw: Sequence[int], sensor_origin: Tuple[float, float],
-                 min_range: float, self_box: Tuple[float, float, float,
-                                                   float],
-                 obstacle_height: float, max_height: float, ground_cell: float,
-                 ground_max_slope: float, ground_margin: float) -> tuple:
-    """Checked, typed arguments shared by the two numba entry points."""
-    x_min, y_min, x_max, y_max = _xy_range(point_cloud_range)
-    h, w = _grid_hw(bev_hw)
+def _kernel_args(points_xyz: ArrayLike, grid: BEVGrid,
+                 sensor_origin: Tuple[float, float],
+                 rules: ReturnRules) -> tuple:
+    """Checked, typed arguments shared by the two numba entry points, in
+    the kernels' order: points, the grid (x_min, y_min, x_max, y_max, H, W),
+    the sensor origin, then ``rules.kernel_args``."""
     points = np.asarray(points_xyz)
     if points.size == 0:
         points = np.zeros((0, 3), dtype=np.float32)
@@ -324,74 +269,32 @@ def _kernel_args(points_xyz: ArrayLike, point_cloud_range: Sequence[float],
     if points.ndim != 2 or points.shape[1] < 3:
         raise ValueError('points_xyz must have shape (N, >=3) (x, y, z, ...), '
                          f'got {points.shape}')
-    if len(self_box) != 4:
-        raise ValueError(f'self_box must be (x_min, y_min, x_max, y_max), '
-                         f'got {self_box!r}')
-    if not ground_max_slope >= 0:
-        raise ValueError(
-            f'ground_max_slope must be >= 0, got {ground_max_slope}')
-    grows, gcols = ground_grid_shape((x_min, y_min, x_max, y_max),
-                                     float(ground_cell), float(ground_margin))
-    return (points, x_min, y_min, x_max, y_max, h, w, float(sensor_origin[0]),
-            float(sensor_origin[1]), float(min_range),
-            tuple(float(b) for b in self_box), float(obstacle_height),
-            float(max_height), float(ground_cell), float(ground_margin),
-            grows, gcols, float(ground_max_slope))
+    if len(sensor_origin) != 2:
+        raise ValueError('sensor_origin must be (x, y), LiDAR frame, m; got '
+                         f'{sensor_origin!r}')
+    grows, gcols = ground_grid_shape(grid, rules.ground_cell,
+                                     rules.ground_margin)
+    return (points, grid.x_min, grid.y_min, grid.x_max, grid.y_max, grid.h,
+            grid.w, float(sensor_origin[0]), float(sensor_origin[1]),
+            *rules.kernel_args(grows, gcols))
 
 
 def classify_returns(
         points_xyz: ArrayLike,
-        point_cloud_range: Sequence[float],
-        bev_hw: Sequence[int],
+        bev_grid: GridLike,
         sensor_origin: Tuple[float, float] = (0.0, 0.0),
-        min_range: float = _D['min_range'],
-        self_box: Tuple[float, float, float, float] = _D['self_box'],
-        obstacle_height: float = _D['obstacle_height'],
-        max_height: float = _D['max_height'],
-        ground_cell: float = _D['ground_cell'],
-        ground_max_slope: float = _D['ground_max_slope'],
-        ground_margin: float = _D['ground_margin']) -> Tuple[np.ndarray, ...]:
+        rules: RulesLike = None) -> Tuple[np.ndarray, ...]:
     """Valid-return test and ground/obstacle class of every LiDAR return.
-
-    Defaults (ours, SPEC section 3) and why:
-
-    - ``min_range=2.0`` m (xy distance to ``sensor_origin``): on the nuScenes
-      demo sweep 25 % of the points lie within 2 m of the sensor (roof and
-      near-zero returns) and no point lies between 2.0 and 3.0 m (the roof
-      hides the ground closer than about 3.5 m), so 2 m drops exactly those.
-    - ``self_box=(-1.0, -1.8, 1.0, 2.7)`` (x_min, y_min, x_max, y_max, LiDAR
-      frame, m): the ego footprint (Renault Zoe 4.08 x 1.73 m, the LiDAR 0.94
-      m ahead of the rear axle: bumpers at y = -1.60 / +2.48 m) plus mirrors
-      and 0.2 m margin; catches bonnet returns beyond ``min_range``.
-    - ``obstacle_height=0.3`` m above the local ground: SPEC's ~0.3 m; above
-      curbs (0.10-0.15 m) and the ground estimate's slope error, below the
-      lowest vehicle sills and barriers.
-    - ``max_height=2.0`` m above the local ground: the ego is 1.56 m tall.
-      Higher returns (canopies, signs, upper facades) are dropped entirely:
-      they are overhangs the ego passes under, and their rays climb above
-      the sensor, over cars, so they would free the occluded ground behind.
-    - ``ground_cell=1.0`` m: fine enough that a curb lies in one or two
-      cells (the raised sidewalk beside the demo road, 0.3-0.35 m up, is its
-      own ground, only its curb is an obstacle).
-    - ``ground_max_slope=0.06`` (6 %): the ground is the lower envelope of
-      the per-cell lowest returns rising at most this fast
-      (:mod:`~projects.paver.ops.ground_estimate`). In the LiDAR frame the
-      demo road climbs ~2.7 % (the sensor is pitched ~1.4 deg); 3 % still
-      paints it, 6 % leaves room for grade changes; 10 % lets the envelope
-      rise so fast beyond the last ground ring (~25 m ahead) that a barrier's
-      returns 0.4 m above its base count as ground.
-    - ``ground_margin=10.0`` m: returns just outside the BEV range (whose
-      rays still cross it) get a local ground too.
 
     Args:
         points_xyz (array-like): (N, >=3) x, y, z, LiDAR frame, metres;
             float32 or float64 (other dtypes become float64).
-        point_cloud_range (Sequence[float]): BEV range (6 or 4 values); z
-            bounds are not used (heights are relative to the local ground).
-        bev_hw (Sequence[int]): Grid ``(H, W)``.
+        bev_grid (dict | BEVGrid): The BEV grid; its z bounds are not used
+            (heights are relative to the local ground).
         sensor_origin (tuple[float, float]): Ray origin, LiDAR frame, m.
-        min_range, self_box, obstacle_height, max_height, ground_cell,
-        ground_max_slope, ground_margin: see above.
+        rules (ReturnRules | dict, optional): Valid-return and ground rules
+            (:class:`~projects.paver.ops.return_rules.ReturnRules`, which
+            documents every default and why); None: the defaults.
 
     Returns:
         tuple: ``u`` (N,) float64, ``v`` (N,) float64 endpoints in cell
@@ -400,47 +303,35 @@ def classify_returns(
         ``inf`` where unseen) on a grid of ``ground_cell`` squares starting at
         ``(x_min - ground_margin, y_min - ground_margin)``.
     """
-    return _classify(*_kernel_args(
-        points_xyz, point_cloud_range, bev_hw, sensor_origin, min_range,
-        self_box, obstacle_height, max_height, ground_cell, ground_max_slope,
-        ground_margin))
+    return _classify(*_kernel_args(points_xyz, BEVGrid.build(bev_grid),
+                                   sensor_origin, ReturnRules.build(rules)))
 
 
-def build_evidence_map(
-        points_xyz: ArrayLike,
-        point_cloud_range: Sequence[float],
-        bev_hw: Sequence[int],
-        sensor_origin: Tuple[float, float] = (0.0, 0.0),
-        min_range: float = _D['min_range'],
-        self_box: Tuple[float, float, float, float] = _D['self_box'],
-        obstacle_height: float = _D['obstacle_height'],
-        max_height: float = _D['max_height'],
-        ground_cell: float = _D['ground_cell'],
-        ground_max_slope: float = _D['ground_max_slope'],
-        ground_margin: float = _D['ground_margin']) -> np.ndarray:
+def build_evidence_map(points_xyz: ArrayLike,
+                       bev_grid: GridLike,
+                       sensor_origin: Tuple[float, float] = (0.0, 0.0),
+                       rules: RulesLike = None) -> np.ndarray:
     """LiDAR evidence map on the BEV grid.
 
     Equal, cell for cell, to ``trace_evidence(*classify_returns(...)[:3],
-    origin, bev_hw)`` (tested), computed in one numba call.
+    origin_uv, bev_grid.bev_hw)`` (tested), computed in one numba call.
 
     Args:
         points_xyz (array-like): (N, >=3) returns x, y, z, LiDAR frame, m.
             Empty input gives an all-UNKNOWN map.
-        point_cloud_range (Sequence[float]): BEV range, LiDAR frame, m.
-        bev_hw (Sequence[int]): Grid ``(H, W)`` (rows y, columns x).
+        bev_grid (dict | BEVGrid): The BEV grid (rows y, columns x).
         sensor_origin (tuple[float, float]): Ray origin, LiDAR frame, m.
-        min_range, self_box, obstacle_height, max_height, ground_cell,
-        ground_max_slope, ground_margin: valid-return and ground rules,
-            documented (with why each default) in :func:`classify_returns`.
+        rules (ReturnRules | dict, optional): Valid-return and ground rules;
+            None: the defaults of
+            :class:`~projects.paver.ops.return_rules.ReturnRules`.
 
     Returns:
         np.ndarray: uint8 (H, W) with :data:`UNKNOWN` / :data:`FREE` /
         :data:`OCCUPIED`.
     """
-    args = _kernel_args(points_xyz, point_cloud_range, bev_hw, sensor_origin,
-                        min_range, self_box, obstacle_height, max_height,
-                        ground_cell, ground_max_slope, ground_margin)
-    (u0, ), (v0, ) = metric_to_cell_units(
-        np.array([sensor_origin[0]]), np.array([sensor_origin[1]]),
-        point_cloud_range, bev_hw)
+    grid = BEVGrid.build(bev_grid)
+    args = _kernel_args(points_xyz, grid, sensor_origin,
+                        ReturnRules.build(rules))
+    (u0, ), (v0, ) = grid.to_cell_units(np.array([sensor_origin[0]]),
+                                        np.array([sensor_origin[1]]))
     return _evidence_fused(*args[:9], float(u0), float(v0), *args[9:])

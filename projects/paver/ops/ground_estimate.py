@@ -27,31 +27,33 @@ from typing import Tuple
 import numpy as np
 from numba import njit
 
+from projects.paver.structures.bev_grid import BEVGrid, GridLike
+
 __all__ = [
     'ground_grid_shape', 'lowest_return_ground', 'slope_limited_envelope'
 ]
 
 
-def ground_grid_shape(xy_range: Tuple[float, float, float, float],
-                      cell: float, margin: float) -> Tuple[int, int]:
+def ground_grid_shape(bev_grid: GridLike, cell: float,
+                      margin: float) -> Tuple[int, int]:
     """Rows and columns of the coarse ground grid.
 
     Args:
-        xy_range (tuple[float]): ``(x_min, y_min, x_max, y_max)`` of the BEV
-            grid, LiDAR frame, metres.
+        bev_grid (dict | BEVGrid): The BEV grid the ground grid covers.
         cell (float): Side of a coarse ground cell, metres, > 0.
         margin (float): Growth of the BEV range on every side, metres, >= 0.
 
     Returns:
-        tuple[int, int]: ``(rows, cols)`` of the ground grid (rows index y).
+        tuple[int, int]: ``(rows, cols)`` of the ground grid (rows index y),
+        starting at ``(x_min - margin, y_min - margin)``.
     """
     if not cell > 0:
         raise ValueError(f'ground cell must be > 0 m, got {cell}')
     if not margin >= 0:
         raise ValueError(f'ground margin must be >= 0 m, got {margin}')
-    x_min, y_min, x_max, y_max = xy_range
-    cols = max(1, int(np.ceil((x_max - x_min + 2 * margin) / cell)))
-    rows = max(1, int(np.ceil((y_max - y_min + 2 * margin) / cell)))
+    grid = BEVGrid.build(bev_grid)
+    cols = max(1, int(np.ceil((grid.size_x + 2 * margin) / cell)))
+    rows = max(1, int(np.ceil((grid.size_y + 2 * margin) / cell)))
     return rows, cols
 
 
