@@ -7,10 +7,16 @@ from mmdet3d.registry import TRANSFORMS
 from mmdet3d.structures.points import LiDARPoints
 
 from projects.paver.datasets.transforms import LidarEvidenceTransform
-from projects.paver.ops.evidence_map import (FREE, OCCUPIED, UNKNOWN,
-                                             build_evidence_map)
+from projects.paver.ops.evidence_map import build_evidence_map
+from projects.paver.ops.return_rules import ReturnRules
+from projects.paver.structures import FREE, OCCUPIED, UNKNOWN, BEVGrid
 
 PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+
+
+def _grid(hw):
+    return BEVGrid(PCR, hw)
+
 OBSTACLE_LABELS = (0, 1, 2, 3, 4, 9)  # vehicles and barrier
 
 
@@ -37,10 +43,11 @@ def test_real_sweep_road_free_obstacles_occupied(nuscenes_demo_sweep,
                                                  nuscenes_demo_info, hw):
     pts = nuscenes_demo_sweep
     instances = nuscenes_demo_info['data_list'][0]['instances']
-    t = LidarEvidenceTransform(bev_hw=hw)
-    emap = t(dict(points=LiDARPoints(torch.from_numpy(pts), points_dim=5)))[
-        'evidence_map']
+    t = LidarEvidenceTransform(bev_grid=_grid(hw))
+    out = t(dict(points=LiDARPoints(torch.from_numpy(pts), points_dim=5)))
+    emap = out['evidence_map']
     assert emap.shape == hw and emap.dtype == np.uint8
+    assert BEVGrid.build(out['bev_grid']) == _grid(hw)
     row, col, inside = _cells(pts, hw)
 
     # The sloped road ahead: rings 18-20, x in [-8, 5], y in [12, 22] lie
@@ -90,8 +97,11 @@ def test_real_sweep_road_free_obstacles_occupied(nuscenes_demo_sweep,
 
 
 def test_transform_matches_the_op_for_each_input_type(nuscenes_demo_sweep):
-    t = TRANSFORMS.build(dict(type='LidarEvidenceTransform', bev_hw=(50, 40)))
-    ref = build_evidence_map(nuscenes_demo_sweep[:, :3], PCR, (50, 40))
+    t = TRANSFORMS.build(
+        dict(
+            type='LidarEvidenceTransform',
+            bev_grid=dict(point_cloud_range=list(PCR), bev_hw=(50, 40))))
+    ref = build_evidence_map(nuscenes_demo_sweep[:, :3], _grid((50, 40)))
     for points in (nuscenes_demo_sweep,
                    torch.from_numpy(nuscenes_demo_sweep),
                    LiDARPoints(torch.from_numpy(nuscenes_demo_sweep),
@@ -102,6 +112,26 @@ def test_transform_matches_the_op_for_each_input_type(nuscenes_demo_sweep):
     assert 'bev_hw=(50, 40)' in repr(t) and 'obstacle_height=0.3' in repr(t)
 
 
+def test_rules_and_sensor_origin_reach_the_op(nuscenes_demo_sweep):
+    rules = dict(obstacle_height=0.2, min_range=3.0)
+    t = TRANSFORMS.build(
+        dict(
+            type='LidarEvidenceTransform',
+            bev_grid=_grid((100, 100)),
+            sensor_origin=(0.5, -0.5),
+            rules=rules))
+    assert t.rules == ReturnRules(**rules)
+    ref = build_evidence_map(nuscenes_demo_sweep, _grid((100, 100)),
+                             sensor_origin=(0.5, -0.5), rules=rules)
+    out = t(dict(points=nuscenes_demo_sweep))['evidence_map']
+    np.testing.assert_array_equal(out, ref)
+    default = LidarEvidenceTransform(_grid((100, 100)))(
+        dict(points=nuscenes_demo_sweep))['evidence_map']
+    assert (out != default).any()
+    with pytest.raises(ValueError, match='obstacle_height'):
+        LidarEvidenceTransform(_grid((10, 10)), rules=dict(obstacle_height=9.))
+
+
 @pytest.mark.parametrize('points', [
     np.zeros((0, 5), np.float32),
     np.array([[0.3, 0.4, -0.3, 1, 0], [0.0, 0.0, 0.0, 0, 0],
@@ -110,17 +140,19 @@ def test_transform_matches_the_op_for_each_input_type(nuscenes_demo_sweep):
               [5.0, -np.inf, -1.0, 0, 0]], np.float32),
 ])
 def test_bad_input_all_unknown(points):
-    t = LidarEvidenceTransform(bev_hw=(200, 200))
+    t = LidarEvidenceTransform(bev_grid=_grid((200, 200)))
     emap = t(dict(points=LiDARPoints(torch.from_numpy(points), points_dim=5)))[
         'evidence_map']
     assert emap.shape == (200, 200) and (emap == UNKNOWN).all()
 
 
 def test_missing_points_and_bad_shapes():
-    t = LidarEvidenceTransform()
+    t = LidarEvidenceTransform(_grid((100, 100)))
     with pytest.raises(KeyError, match='points'):
         t(dict())
     with pytest.raises(ValueError, match='points'):
         t(dict(points=np.zeros((5, 2))))
     with pytest.raises(ValueError, match='bev_hw'):
-        LidarEvidenceTransform(bev_hw=(0, 100))
+        LidarEvidenceTransform(dict(point_cloud_range=PCR, bev_hw=(0, 100)))
+    with pytest.raises(TypeError, match='bev_grid'):
+        LidarEvidenceTransform()  # no default grid

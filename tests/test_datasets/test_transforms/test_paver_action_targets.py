@@ -10,10 +10,12 @@ from mmdet3d.registry import TRANSFORMS
 from projects.paver.datasets.transforms import (ActionSampler,
                                                 LidarEvidenceTransform,
                                                 PaverActionTargets)
-from projects.paver.ops.evidence_map import FREE, OCCUPIED, UNKNOWN
+from projects.paver.structures import FREE, OCCUPIED, UNKNOWN, BEVGrid
 
 # 10 x 10 grid over x [0, 10), y [0, 20): 1 m x 2 m cells.
 PCR = (0.0, 0.0, -2.0, 10.0, 20.0, 2.0)
+GRID = BEVGrid(PCR, (10, 10))
+VAD_GRID = BEVGrid((-15.0, -30.0, -2.0, 15.0, 30.0, 2.0), (100, 100))
 
 
 def _map():
@@ -25,7 +27,7 @@ def _map():
 
 
 def _run(centers, headings, offsets=(-1.0, 0.0, 1.0), emap=None):
-    t = PaverActionTargets(point_cloud_range=PCR, lateral_offsets=offsets)
+    t = PaverActionTargets(bev_grid=GRID, lateral_offsets=offsets)
     return t(dict(evidence_map=_map() if emap is None else emap,
                   action_centers=np.asarray(centers, np.float32),
                   action_headings=np.asarray(headings, np.float32)))
@@ -57,6 +59,20 @@ def test_targets_on_a_hand_built_map():
     assert out['risk_target'].dtype == np.float32
     assert out['query_points'].dtype == np.float32
     assert out['target_valid'].dtype == bool
+    assert BEVGrid.build(out['bev_grid']) == GRID
+
+
+def test_grid_of_the_map_must_be_the_targets_grid():
+    t = PaverActionTargets(bev_grid=GRID)
+    inputs = dict(action_centers=np.zeros((1, 1, 2), np.float32),
+                  action_headings=np.zeros((1, 1), np.float32))
+    # The evidence step's grid (results['bev_grid']) differs: say how.
+    other = BEVGrid((0.0, 0.0, -2.0, 10.0, 40.0, 2.0), (10, 10))
+    with pytest.raises(ValueError, match='point_cloud_range'):
+        t(dict(inputs, evidence_map=_map(), bev_grid=other.to_dict()))
+    # A map of another shape than the grid's.
+    with pytest.raises(ValueError, match=r'\(10, 10\)'):
+        t(dict(inputs, evidence_map=np.zeros((10, 20), np.uint8)))
 
 
 def test_query_on_the_range_border_and_dropped_queries():
@@ -91,15 +107,17 @@ def test_all_queries_out_of_range_is_invalid_and_finite():
 
 
 def test_default_offsets_span_the_ego_width():
-    t = TRANSFORMS.build(dict(type='PaverActionTargets'))
+    t = TRANSFORMS.build(dict(type='PaverActionTargets', bev_grid=GRID))
     np.testing.assert_allclose(t.lateral_offsets,
                                [-0.865, -0.4325, 0.0, 0.4325, 0.865])
-    assert 'lateral_offsets' in repr(t)
+    assert 'lateral_offsets' in repr(t) and 'bev_hw=(10, 10)' in repr(t)
+    with pytest.raises(TypeError, match='bev_grid'):
+        PaverActionTargets()  # no default grid
     with pytest.raises(KeyError, match='evidence_map'):
         t(dict(action_centers=np.zeros((1, 1, 2)),
                action_headings=np.zeros((1, 1))))
     with pytest.raises(ValueError, match='action_centers'):
-        t(dict(evidence_map=np.zeros((4, 4), np.uint8),
+        t(dict(evidence_map=np.zeros((10, 10), np.uint8),
                action_centers=np.zeros((1, 2)),
                action_headings=np.zeros((1, ))))
 
@@ -108,9 +126,9 @@ def _pipeline(**sampler_kw):
     from mmdet3d.datasets.transforms import LoadPointsFromFile
     return [
         LoadPointsFromFile(coord_type='LIDAR', load_dim=5, use_dim=5),
-        LidarEvidenceTransform(),
+        LidarEvidenceTransform(VAD_GRID),
         ActionSampler(**sampler_kw),
-        PaverActionTargets(),
+        PaverActionTargets(VAD_GRID),
     ]
 
 
@@ -120,11 +138,7 @@ def test_whole_target_step_on_the_real_frame(nuscenes_demo_dir,
     lidar2ego = np.array(info['lidar_points']['lidar2ego'])
     path, = glob.glob(osp.join(nuscenes_demo_dir, '*LIDAR_TOP*.pcd.bin'))
     # corridor cells in the forward half of the ego frame
-    xc = -15 + (np.arange(100) + 0.5) * 0.3
-    yc = -30 + (np.arange(100) + 0.5) * 0.6
-    xx, yy = np.meshgrid(xc, yc)
-    ego_x = (np.stack([xx, yy, np.zeros_like(xx), np.ones_like(xx)], -1)
-             @ lidar2ego.T)[..., 0]
+    forward = VAD_GRID.forward_mask(lidar2ego)
     coverage = []
     for speed in (5.0, 7.5, 10.0):
         results = dict(lidar_points=dict(lidar_path=path), token=info['token'],
@@ -140,7 +154,7 @@ def test_whole_target_step_on_the_real_frame(nuscenes_demo_dir,
         assert results['target_valid'].mean() > 0.9
         mask = results['corridor_mask']
         coverage.append(mask.mean())
-        assert (ego_x[mask] > 0).all()  # forward half of the ego frame
+        assert forward[mask].all()
         # slot 7 is family (a, w) = (0, 0): it ends ~3 s * v ahead (+y),
         # heading ~ +y (noise: 0.04 rad/s * 3 s = 0.12 rad std)
         straight = results['action_centers'][7, -1]
@@ -154,7 +168,11 @@ def test_whole_target_step_on_the_real_frame(nuscenes_demo_dir,
 def test_empty_sweep_gives_unknown_targets():
     results = dict(points=np.zeros((0, 5), np.float32), token='t',
                    ego_speed=6.0, lidar2ego=np.eye(4))
-    for t in [LidarEvidenceTransform(), ActionSampler(), PaverActionTargets()]:
+    for t in [
+            LidarEvidenceTransform(VAD_GRID),
+            ActionSampler(),
+            PaverActionTargets(VAD_GRID)
+    ]:
         results = t(results)
     assert (results['evidence_map'] == UNKNOWN).all()
     valid = results['target_valid']

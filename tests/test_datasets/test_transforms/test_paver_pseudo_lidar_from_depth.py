@@ -16,7 +16,7 @@ from projects.paver.datasets.transforms import (LidarEvidenceTransform,
                                                 PaverPseudoLidarFromDepth)
 from projects.paver.datasets.transforms.paver_pseudo_lidar_from_depth import (
     depth_path_for, unproject_depth)
-from projects.paver.ops.evidence_map import OCCUPIED, UNKNOWN
+from projects.paver.structures import OCCUPIED, UNKNOWN, BEVGrid
 
 PROJECT_ROOT = osp.dirname(osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__)))))
 PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
@@ -157,7 +157,7 @@ def test_no_depth_gives_no_points_and_an_unknown_map(tmp_path):
     images = {'CAM_A': _write_camera(tmp_path, 'a', np.full((90, 160), np.inf), 'png')}
     out = PaverPseudoLidarFromDepth(image_size=None)(dict(images=images))
     assert out['points'].tensor.shape == (0, 5)
-    emap = LidarEvidenceTransform(point_cloud_range=PCR)(out)['evidence_map']
+    emap = LidarEvidenceTransform(BEVGrid(PCR, (100, 100)))(out)['evidence_map']
     assert emap.shape == (100, 100) and np.all(emap == UNKNOWN)
 
 
@@ -177,17 +177,14 @@ def test_missing_file_camera_or_key(tmp_path):
 
 
 # ------------------------------------------------------------ the demo scene
-def _box_cells(meta: dict, frame: int, shape, margin: float = 0.35) -> np.ndarray:
+def _box_cells(meta: dict, frame: int, grid: BEVGrid, margin: float = 0.35) -> np.ndarray:
     """Cells whose centre lies in an annotated box footprint grown by
     ``margin`` (m): half a Tiny cell diagonal, since returns on a box face
     can fall in a cell whose centre is just outside the box."""
-    h, w = shape
-    xs = PCR[0] + (np.arange(w) + 0.5) * (PCR[3] - PCR[0]) / w
-    ys = PCR[1] + (np.arange(h) + 0.5) * (PCR[4] - PCR[1]) / h
-    x, y = np.meshgrid(xs, ys)
+    x, y = grid.cell_centers()
     lidar2ego = np.asarray(meta['calibration']['LIDAR_TOP']['sensor2ego'])
     global2lidar = np.linalg.inv(np.asarray(meta['frames'][frame]['ego2global']) @ lidar2ego)
-    cells = np.zeros(shape, bool)
+    cells = np.zeros(grid.bev_hw, bool)
     for inst in meta['instances']:
         width, length, _ = inst['size']
         for ann in inst['annotations']:
@@ -236,6 +233,7 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     evidence_cfg, evidence_cfg_pseudo = steps['LidarEvidenceTransform']
     assert evidence_cfg == evidence_cfg_pseudo  # the rest of the pipeline unchanged
     evidence = TRANSFORMS.build(evidence_cfg)
+    grid = BEVGrid.build(evidence_cfg['bev_grid'])
     n_lidar = n_hit = n_pseudo = n_pseudo_hit = 0
     agree = []
     for idx in range(len(dataset)):
@@ -244,7 +242,7 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
         out = pseudo(copy.deepcopy(info))
         assert sum(out['pseudo_lidar_counts'].values()) == len(out['points']) > 50000
         e_pseudo = evidence(out)['evidence_map']
-        boxes = _box_cells(meta, frame_of[info['token']], e_lidar.shape)
+        boxes = _box_cells(meta, frame_of[info['token']], grid)
         occ_l, occ_p = (e_lidar == OCCUPIED) & boxes, (e_pseudo == OCCUPIED) & boxes
         n_lidar += occ_l.sum()
         n_hit += (occ_l & _dilate(e_pseudo == OCCUPIED)).sum()

@@ -1,4 +1,5 @@
-"""Rule-based candidate ego motions for the PAVER targets (SPEC section 2)."""
+"""Rule-based candidate ego motions for the PAVER targets (docs/method.md,
+section 2)."""
 import math
 import zlib
 from typing import Dict, Optional, Sequence

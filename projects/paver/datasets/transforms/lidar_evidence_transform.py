@@ -1,11 +1,13 @@
 """LiDAR sweep -> UNKNOWN / FREE / OCCUPIED evidence map on the BEV grid."""
-from typing import Any, Sequence, Tuple
+from typing import Any, Tuple
 
 import numpy as np
 from mmcv.transforms import BaseTransform
-from mmdet3d.registry import TRANSFORMS
 
+from mmdet3d.registry import TRANSFORMS
 from projects.paver.ops.evidence_map import build_evidence_map
+from projects.paver.ops.return_rules import ReturnRules, RulesLike
+from projects.paver.structures.bev_grid import BEVGrid, GridLike
 
 __all__ = ['LidarEvidenceTransform', 'points_to_numpy']
 
@@ -42,8 +44,8 @@ class LidarEvidenceTransform(BaseTransform):
     the grid become OCCUPIED. The obstacle test is against a local ground
     estimate (slope-limited lower envelope of the lowest returns), not a
     fixed height. See :mod:`projects.paver.ops.evidence_map` for the rules
-    and :func:`~projects.paver.ops.evidence_map.classify_returns` for why
-    each default below was chosen.
+    and :class:`~projects.paver.ops.return_rules.ReturnRules` for why each
+    default was chosen.
 
     Required keys:
         - points (LiDARPoints | np.ndarray): (N, >=3) x, y, z, ... LiDAR
@@ -52,74 +54,49 @@ class LidarEvidenceTransform(BaseTransform):
     Added keys:
         - evidence_map (np.ndarray): uint8 (H, W), rows y / columns x, values
           UNKNOWN = 0, FREE = 1, OCCUPIED = 2.
+        - bev_grid (dict): ``dict(point_cloud_range=[6], bev_hw=[H, W])``,
+          the grid of the map (later steps and the model check theirs
+          against it).
 
     Args:
-        point_cloud_range (Sequence[float]): BEV range, LiDAR frame, metres,
-            ``(x_min, y_min, z_min, x_max, y_max, z_max)``; z is not used.
-        bev_hw (Sequence[int]): Grid ``(H, W)``: (100, 100) Tiny, (200, 200)
-            Base.
+        bev_grid (dict | BEVGrid): The BEV grid, ``dict(point_cloud_range=
+            (6 values, LiDAR frame, m), bev_hw=(H, W))``; z is not used.
+            Configs pass the model's ``bev_grid``.
         sensor_origin (tuple[float, float]): Ray origin, LiDAR frame, metres
             (the LiDAR itself).
-        min_range (float): Returns closer than this (xy, metres) are roof /
-            near-zero self-returns (25 % of the demo sweep).
-        self_box (tuple[float]): Ego footprint ``(x_min, y_min, x_max,
-            y_max)``, LiDAR frame, metres; returns inside are dropped.
-        obstacle_height (float): Height above the local ground, metres, above
-            which a return is an obstacle.
-        max_height (float): Returns higher than this above the local ground
-            (overhangs) are dropped, ray included.
-        ground_cell (float): Side of a ground-estimate cell, metres.
-        ground_max_slope (float): Fastest ground rise, metres per metre.
-        ground_margin (float): Ground grid extends the BEV range by this,
-            metres.
+        rules (ReturnRules | dict, optional): Valid-return and ground rules,
+            e.g. ``dict(obstacle_height=0.25)`` (fields of
+            :class:`~projects.paver.ops.return_rules.ReturnRules`: min_range,
+            self_box, obstacle_height, max_height, ground_cell,
+            ground_max_slope, ground_margin); None: the defaults.
     """
 
     def __init__(self,
-                 point_cloud_range: Sequence[float] = (-15.0, -30.0, -2.0,
-                                                       15.0, 30.0, 2.0),
-                 bev_hw: Sequence[int] = (100, 100),
+                 bev_grid: GridLike,
                  sensor_origin: Tuple[float, float] = (0.0, 0.0),
-                 min_range: float = 2.0,
-                 self_box: Tuple[float, float, float,
-                                 float] = (-1.0, -1.8, 1.0, 2.7),
-                 obstacle_height: float = 0.3,
-                 max_height: float = 2.0,
-                 ground_cell: float = 1.0,
-                 ground_max_slope: float = 0.06,
-                 ground_margin: float = 10.0) -> None:
-        self.point_cloud_range = tuple(float(v) for v in point_cloud_range)
-        self.bev_hw = tuple(int(v) for v in bev_hw)
+                 rules: RulesLike = None) -> None:
+        self.bev_grid = BEVGrid.build(bev_grid)
         self.sensor_origin = tuple(float(v) for v in sensor_origin)
-        self.classify_kwargs = dict(
-            min_range=float(min_range),
-            self_box=tuple(float(v) for v in self_box),
-            obstacle_height=float(obstacle_height),
-            max_height=float(max_height),
-            ground_cell=float(ground_cell),
-            ground_max_slope=float(ground_max_slope),
-            ground_margin=float(ground_margin))
+        self.rules = ReturnRules.build(rules)
         # Fail at build time, not in a worker: run once on no points.
         build_evidence_map(
-            np.zeros((0, 3), np.float32), self.point_cloud_range,
-            self.bev_hw, sensor_origin=self.sensor_origin,
-            **self.classify_kwargs)
+            np.zeros((0, 3), np.float32), self.bev_grid,
+            sensor_origin=self.sensor_origin, rules=self.rules)
 
     def transform(self, results: dict) -> dict:
-        """Add ``evidence_map`` (H, W) uint8 to ``results``."""
+        """Add ``evidence_map`` (H, W) uint8 and its ``bev_grid``."""
         if 'points' not in results:
             raise KeyError("LidarEvidenceTransform needs results['points'] "
                            '(run LoadPointsFromFile first)')
         points = points_to_numpy(results['points'])
         results['evidence_map'] = build_evidence_map(
             points,
-            self.point_cloud_range,
-            self.bev_hw,
+            self.bev_grid,
             sensor_origin=self.sensor_origin,
-            **self.classify_kwargs)
+            rules=self.rules)
+        results['bev_grid'] = self.bev_grid.to_dict()
         return results
 
     def __repr__(self) -> str:
-        opts = ', '.join(f'{k}={v}' for k, v in self.classify_kwargs.items())
-        return (f'{self.__class__.__name__}(point_cloud_range='
-                f'{self.point_cloud_range}, bev_hw={self.bev_hw}, '
-                f'sensor_origin={self.sensor_origin}, {opts})')
+        return (f'{self.__class__.__name__}(bev_grid={self.bev_grid}, '
+                f'sensor_origin={self.sensor_origin}, rules={self.rules})')

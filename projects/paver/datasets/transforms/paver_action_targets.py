@@ -1,12 +1,14 @@
-"""Risk / unknown targets of the sampled actions (SPEC section 4)."""
+"""Risk / unknown targets of the sampled actions (docs/method.md,
+section 4)."""
 from typing import Optional, Sequence
 
 import numpy as np
 from mmcv.transforms import BaseTransform
-from mmdet3d.registry import TRANSFORMS
 
+from mmdet3d.registry import TRANSFORMS
 from projects.paver.ops.action_targets import (action_targets,
                                                lateral_query_points)
+from projects.paver.structures.bev_grid import BEVGrid, GridLike
 
 __all__ = ['PaverActionTargets']
 
@@ -25,6 +27,8 @@ class PaverActionTargets(BaseTransform):
         - evidence_map (np.ndarray): uint8 (H, W) (LidarEvidenceTransform).
         - action_centers (np.ndarray): (S, T, 2) LiDAR frame, metres.
         - action_headings (np.ndarray): (S, T) LiDAR-frame yaw, rad.
+        - bev_grid (dict, optional): the evidence map's grid
+          (LidarEvidenceTransform); must equal this step's.
 
     Added keys:
         - query_points (np.ndarray): float32 (S, T, K, 2) LiDAR frame, m.
@@ -32,10 +36,13 @@ class PaverActionTargets(BaseTransform):
         - unknown_target (np.ndarray): float32 (S, T) in [0, 1].
         - target_valid (np.ndarray): bool (S, T).
         - corridor_mask (np.ndarray): bool (H, W).
+        - bev_grid (dict): the grid of the targets, ``dict(point_cloud_range=
+          [6], bev_hw=[H, W])`` (the detector checks it against its own).
 
     Args:
-        point_cloud_range (Sequence[float]): BEV range of the evidence map,
-            LiDAR frame, metres (6 values; z unused).
+        bev_grid (dict | BEVGrid): The grid of the evidence map,
+            ``dict(point_cloud_range=(6 values, LiDAR frame, m), bev_hw=(H,
+            W))``. Configs pass the model's ``bev_grid``.
         lateral_offsets (Sequence[float], optional): ``d_k`` in metres,
             positive to the left of the heading. None: ``num_queries``
             offsets evenly spanning ``ego_width`` (0 included for odd K).
@@ -44,12 +51,11 @@ class PaverActionTargets(BaseTransform):
     """
 
     def __init__(self,
-                 point_cloud_range: Sequence[float] = (-15.0, -30.0, -2.0,
-                                                       15.0, 30.0, 2.0),
+                 bev_grid: GridLike,
                  lateral_offsets: Optional[Sequence[float]] = None,
                  num_queries: int = 5,
                  ego_width: float = 1.73) -> None:
-        self.point_cloud_range = tuple(float(v) for v in point_cloud_range)
+        self.bev_grid = BEVGrid.build(bev_grid)
         if lateral_offsets is None:
             if num_queries < 1 or not ego_width >= 0:
                 raise ValueError('need num_queries >= 1 and ego_width >= 0, '
@@ -66,12 +72,16 @@ class PaverActionTargets(BaseTransform):
 
     def transform(self, results: dict) -> dict:
         """Add ``query_points``, ``risk_target``, ``unknown_target``,
-        ``target_valid`` and ``corridor_mask``."""
+        ``target_valid``, ``corridor_mask`` and ``bev_grid``."""
         for key in ('evidence_map', 'action_centers', 'action_headings'):
             if key not in results:
                 raise KeyError(f"PaverActionTargets needs results['{key}'] "
                                '(LidarEvidenceTransform and ActionSampler '
                                'first)')
+        if results.get('bev_grid') is not None:
+            self.bev_grid.check_equal(
+                results['bev_grid'], 'PaverActionTargets.bev_grid',
+                "results['bev_grid'] (the evidence map's)")
         centers = np.asarray(results['action_centers'], dtype=np.float64)
         headings = np.asarray(results['action_headings'], dtype=np.float64)
         if centers.ndim != 3 or centers.shape[-1] != 2 or \
@@ -82,15 +92,15 @@ class PaverActionTargets(BaseTransform):
         queries = lateral_query_points(centers, headings,
                                        self.lateral_offsets)
         risk, unknown, valid, corridor = action_targets(
-            results['evidence_map'], queries, self.point_cloud_range)
+            results['evidence_map'], queries, self.bev_grid)
         results['query_points'] = queries.astype(np.float32)
         results['risk_target'] = risk
         results['unknown_target'] = unknown
         results['target_valid'] = valid
         results['corridor_mask'] = corridor
+        results['bev_grid'] = self.bev_grid.to_dict()
         return results
 
     def __repr__(self) -> str:
-        return (f'{self.__class__.__name__}(point_cloud_range='
-                f'{self.point_cloud_range}, lateral_offsets='
-                f'{self.lateral_offsets})')
+        return (f'{self.__class__.__name__}(bev_grid={self.bev_grid}, '
+                f'lateral_offsets={self.lateral_offsets})')

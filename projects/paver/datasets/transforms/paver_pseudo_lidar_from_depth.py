@@ -237,7 +237,8 @@ class PaverPseudoLidarFromDepth(BaseTransform):
             raise ValueError(f'depth map {path} has shape {depth_hw}, not a '
                              f'uniform rescale of image_size {self.image_size}')
         # Plain row scaling, as the project rescales lidar2img for resized
-        # images (SPEC 7a); the half-pixel term it ignores is < 0.5 px.
+        # images (docs/method.md section 8); the half-pixel term it ignores
+        # is < 0.5 px.
         k[0] *= sx
         k[1] *= sy
         return k
