@@ -69,11 +69,31 @@ def test_metric_hand_computed():
     sig = lambda x: 1 / (1 + math.exp(-x))  # noqa: E731
     assert m['paver/risk_mae'] == pytest.approx(
         np.mean([abs(sig(x) - y) for x, y in risk]), rel=1e-6)
-    # Positives scored 2, 1, 3, 3 vs negatives 0, 1, 0: one tie -> 11.5 / 12.
-    assert m['paver/risk_auroc'] == pytest.approx(11.5 / 12)
+    # Pooled: positives scored 2, 1, 3, 3 vs negatives 0, 1, 0: one tie ->
+    # 11.5 / 12.
+    assert m['paver/risk_auroc_pooled'] == pytest.approx(11.5 / 12)
+    # Per horizon: t=1 3.5 / 4 (below), t=2 positives 2, 3 vs negative 0: 1.
+    assert m['paver/risk_auroc'] == pytest.approx((3.5 / 4 + 1.0) / 2)
+    assert m['paver/risk_auroc_horizons'] == 2
+    # The horizon index alone: positives at t = 2, 1, 1, 2 vs negatives at
+    # t = 1, 1, 2 -> (2 * 2.5 + 2 * 1) / 12.
+    assert m['paver/risk_auroc_horizon_index'] == pytest.approx(7 / 12)
     # Unknown positives at logits 0, 0, 0 vs negatives -1, 0, 0, 0:
     # each positive beats -1 and ties three -> (1 + 1.5) / 4 per positive.
-    assert m['paver/unknown_auroc'] == pytest.approx(2.5 / 4)
+    assert m['paver/unknown_auroc_pooled'] == pytest.approx(2.5 / 4)
+    assert m['paver/unknown_auroc_t1'] == pytest.approx(0.5)
+    assert m['paver/unknown_auroc'] == pytest.approx((0.5 + 0.75) / 2)
+    # Baselines next to the BCE: the constant mean-target predictor and the
+    # entropy floor of the soft targets, over the same 7 entries.
+    ys = np.array([y for _, y in risk])
+    mean_y = ys.mean()
+    assert m['paver/risk_bce_const'] == pytest.approx(np.mean(
+        [-(y * math.log(mean_y) + (1 - y) * math.log(1 - mean_y))
+         for y in ys]), rel=1e-9)
+    h = lambda p: -(p * math.log(p) + (1 - p) * math.log(1 - p))  # noqa
+    assert m['paver/risk_bce_floor'] == pytest.approx(
+        (h(.5) + h(.25)) / 7, rel=1e-9)
+    assert m['paver/unknown_bce_floor'] == pytest.approx(h(.5) / 7, rel=1e-9)
     assert m['paver/risk_pos_fraction'] == pytest.approx(4 / 7)
     assert m['paver/valid_fraction'] == pytest.approx(7 / 8)
     assert m['paver/coverage'] == pytest.approx((0.5 + 0.25) / 2)
@@ -101,6 +121,10 @@ def test_metric_single_class_auroc_nan_but_bce_defined():
     samples = [_sample([[0., 1.]], [[0., 0.]], [[True, True]])]
     m = _evaluate(samples, per_horizon=False)
     assert math.isnan(m['paver/risk_auroc'])
+    assert m['paver/risk_auroc_horizons'] == 0
+    assert math.isnan(m['paver/risk_auroc_pooled'])
+    # A constant target: the constant predictor and the floor are both 0.
+    assert m['paver/risk_bce_const'] == 0 and m['paver/risk_bce_floor'] == 0
     assert m['paver/risk_bce'] == pytest.approx(
         (_bce(0, 0) + _bce(1, 0)) / 2, rel=1e-6)
     assert math.isnan(m['paver/coverage'])  # no corridor_mask given
@@ -206,3 +230,19 @@ def test_metric_one_vs_two_gloo_processes(tmp_path):
         else:
             assert dist_result[key] == value, key
     assert single['paver/num_samples'] == num
+
+
+def test_metric_auroc_skips_one_class_horizons_and_says_so(monkeypatch):
+    import projects.paver.evaluation.paver_metric as module
+    logged = []
+    monkeypatch.setattr(module, 'print_log',
+                        lambda msg, **kwargs: logged.append(msg))
+    # Column 0 holds both classes, column 1 only negatives.
+    samples = [_sample([[2., 0.], [-1., 1.]], [[1., 0.], [0., 0.]],
+                       [[True, True], [True, True]])]
+    m = _evaluate(samples)
+    assert m['paver/risk_auroc_horizons'] == 1
+    assert m['paver/risk_auroc'] == m['paver/risk_auroc_t1'] == 1.0
+    assert math.isnan(m['paver/risk_auroc_t2'])
+    assert 'risk AUROC skips t=2 (one class only)' in logged[-1]
+    assert 'positives are target > 0' in logged[-1]

@@ -5,7 +5,7 @@ import numpy as np
 import torch
 from mmengine.evaluator import BaseMetric
 from mmengine.logging import print_log
-
+from scipy.special import xlogy
 from terminaltables import AsciiTable
 
 from mmdet3d.registry import METRICS
@@ -49,9 +49,21 @@ class PaverMetric(BaseMetric):
     - ``risk_bce``, ``unknown_bce``: ``BCEWithLogits`` against the soft
       targets (nats); ``loss = risk_bce + unknown_weight * unknown_bce`` is
       the pretraining objective.
+    - ``risk_bce_const``, ``unknown_bce_const``: the BCE of the constant
+      predictor that always answers the mean target of the same entries: an
+      encoder that does not beat it has learnt nothing per entry.
+    - ``risk_bce_floor``, ``unknown_bce_floor``: the entropy floor, the mean
+      binary entropy of the soft targets (the BCE of a perfect predictor).
     - ``risk_mae``, ``unknown_mae``: mean ``|sigmoid(logit) - target|``.
-    - ``risk_auroc``, ``unknown_auroc``: ROC-AUC of ``target >
-      positive_threshold`` scored by the logit (ties count one half).
+    - ``risk_auroc``, ``unknown_auroc``: ROC-AUC of the binarised target
+      (``target > positive_threshold``, i.e. any occupied / unknown query)
+      scored by the logit, computed per horizon step and averaged over the
+      steps whose entries hold both classes (ties count one half); the
+      number averaged is ``*_auroc_horizons`` and the log names the steps
+      skipped. Later poses are riskier, so a pooled AUROC mostly measures
+      the horizon: ``*_auroc_pooled`` is that pooled figure and
+      ``*_auroc_horizon_index`` the pooled AUROC of the horizon index alone,
+      the baseline it must be read against.
     - ``risk_pos_fraction``, ``unknown_pos_fraction``: share of positives.
     - ``valid_fraction``: valid entries / all S*T entries.
     - ``coverage``: mean over samples of the share of BEV cells inside the
@@ -161,6 +173,12 @@ class PaverMetric(BaseMetric):
                                     ('unknown', unknown_logit, unknown)):
             logit, target = logit[valid], target[valid]
             out[f'{name}_bce'] = safe_mean(bce_with_logits(logit, target))
+            target = target.astype(np.float64)
+            const = safe_mean(target)
+            out[f'{name}_bce_const'] = safe_mean(-(
+                xlogy(target, const) + xlogy(1 - target, 1 - const)))
+            out[f'{name}_bce_floor'] = safe_mean(-(
+                xlogy(target, target) + xlogy(1 - target, 1 - target)))
             out[f'{name}_mae'] = safe_mean(np.abs(sigmoid(logit) - target))
             positive = target > self.positive_threshold
             out[f'{name}_auroc'] = binary_auroc(positive, logit)
@@ -197,31 +215,54 @@ class PaverMetric(BaseMetric):
         args = [cat[n] for n in _PRED_FIELDS + _GT_FIELDS]
 
         metrics = self._entry_metrics(*args)
+        valid = cat['target_valid']
+        for name, target in (('risk', cat['risk_target']),
+                             ('unknown', cat['unknown_target'])):
+            metrics[f'{name}_auroc_pooled'] = metrics.pop(f'{name}_auroc')
+            metrics[f'{name}_auroc_horizon_index'] = binary_auroc(
+                target[valid] > self.positive_threshold, horizon[valid])
         metrics['num_samples'] = len(results)
         metrics['num_valid'] = int(cat['target_valid'].sum())
         coverages = np.array([r['coverage'] for r in results], dtype=np.float64)
         coverages = coverages[np.isfinite(coverages)]
         metrics['coverage'] = safe_mean(coverages)
 
+        per_horizon = [
+            self._entry_metrics(*[a[horizon == t] for a in args])
+            for t in range(int(horizon.max()) + 1 if results else 0)
+        ]
+        notes = []
+        for name in ('risk', 'unknown'):
+            aurocs = np.array([m[f'{name}_auroc'] for m in per_horizon])
+            scored = np.isfinite(aurocs)
+            metrics[f'{name}_auroc'] = (float(aurocs[scored].mean())
+                                        if scored.any() else float('nan'))
+            metrics[f'{name}_auroc_horizons'] = int(scored.sum())
+            skipped = [f't={t + 1}' for t in np.flatnonzero(~scored)]
+            if skipped:
+                notes.append(f'{name} AUROC skips {", ".join(skipped)} (one '
+                             'class only)')
         rows = [('all', metrics)]
-        if self.per_horizon and results:
-            for t in range(int(horizon.max()) + 1):
-                sel = horizon == t
-                per_t = self._entry_metrics(*[a[sel] for a in args])
+        if self.per_horizon:
+            for t, per_t in enumerate(per_horizon):
                 rows.append((f't={t + 1}', per_t))
                 for key, value in per_t.items():
                     metrics[f'{key}_t{t + 1}'] = value
-        print_log(self._table(rows, metrics), logger='current')
+        print_log(self._table(rows, metrics, notes), logger='current')
         return metrics
 
-    @staticmethod
-    def _table(rows: List[tuple], metrics: Dict[str, float]) -> str:
-        """Text table: one row for all entries, one per horizon."""
+    def _table(self, rows: List[tuple], metrics: Dict[str, float],
+               notes: Sequence[str] = ()) -> str:
+        """Text table: one row for all entries, one per horizon; each BCE
+        beside its constant-predictor baseline and entropy floor."""
         cols = (('valid %', 'valid_fraction', 100.0),
-                ('risk BCE', 'risk_bce', 1.0), ('risk MAE', 'risk_mae', 1.0),
+                ('risk BCE', 'risk_bce', 1.0),
+                ('const', 'risk_bce_const', 1.0),
+                ('floor', 'risk_bce_floor', 1.0),
                 ('risk AUROC', 'risk_auroc', 1.0),
                 ('unk BCE', 'unknown_bce', 1.0),
-                ('unk MAE', 'unknown_mae', 1.0),
+                ('const', 'unknown_bce_const', 1.0),
+                ('floor', 'unknown_bce_floor', 1.0),
                 ('unk AUROC', 'unknown_auroc', 1.0))
         data = [['horizon'] + [c[0] for c in cols]]
         for label, row in rows:
@@ -229,9 +270,16 @@ class PaverMetric(BaseMetric):
                                    for _, key, scale in cols])
         table = AsciiTable(data, title='PAVER action-target metrics')
         table.justify_columns = {i: 'right' for i in range(1, len(cols) + 1)}
-        return '\n'.join([
+        lines = [
             table.table,
             f"samples {metrics['num_samples']}, valid entries "
             f"{metrics['num_valid']}, corridor coverage "
-            f"{metrics['coverage'] * 100:.2f} % of BEV cells"
-        ])
+            f"{metrics['coverage'] * 100:.2f} % of BEV cells",
+            f'AUROC: positives are target > {self.positive_threshold:g}; '
+            "'all' is the mean over horizons (pooled "
+            f"{metrics['risk_auroc_pooled']:.4f} risk / "
+            f"{metrics['unknown_auroc_pooled']:.4f} unknown, the horizon "
+            f"index alone {metrics['risk_auroc_horizon_index']:.4f} / "
+            f"{metrics['unknown_auroc_horizon_index']:.4f})"
+        ]
+        return '\n'.join(lines + list(notes))
