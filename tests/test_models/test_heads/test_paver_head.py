@@ -1,13 +1,13 @@
-"""PaverHead: parameter counts, masking, sampling geometry, loss."""
+"""PaverHead: parameter counts, masking, sampling geometry on its grid,
+loss."""
+import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 
+import projects.paver.models  # noqa: F401  (registers PaverHead)
 from mmdet3d.registry import MODELS
-from mmdet3d.utils import register_all_modules
-
-register_all_modules(init_default_scope=True)
-import projects.paver  # noqa: E402,F401
+from projects.paver.structures import BEVGrid
 
 PC_RANGE = (-15., -30., -2., 15., 30., 2.)
 VARIANTS = {
@@ -17,8 +17,10 @@ VARIANTS = {
 }
 
 
-def build_head(**kwargs):
-    return MODELS.build(dict(type='PaverHead', **kwargs))
+def build_head(hw=(4, 4), pc_range=PC_RANGE, **kwargs):
+    """A head on the ``hw`` grid over ``pc_range``."""
+    grid = dict(point_cloud_range=list(pc_range), bev_hw=hw)
+    return MODELS.build(dict(type='PaverHead', bev_grid=grid, **kwargs))
 
 
 def num_params(module) -> int:
@@ -67,6 +69,7 @@ def test_mask_changes_only_corridor_cells_and_leaves_f_untouched():
 
 def _identity_head(channels: int = 2, **kwargs):
     """Projector = identity on ``channels`` so z is F sampled."""
+    kwargs.setdefault('hw', (20, 10))
     head = build_head(in_channels=channels, proj_channels=channels,
                       hidden_channels=8, use_mask=False, **kwargs)
     with torch.no_grad():
@@ -126,7 +129,7 @@ def _toy_inputs(bs=2, s=3, t=4, hw=(10, 8), seed=0):
 
 def test_loss_equals_weighted_bce_over_valid_entries():
     torch.manual_seed(0)
-    head = build_head()
+    head = build_head(hw=(10, 8))
     feats, centers, states, mask, risk, unknown, valid = _toy_inputs()
     r_hat, u_hat = head(feats, centers, states, mask)
     losses = head.loss(r_hat, u_hat, risk, unknown, valid)
@@ -138,7 +141,7 @@ def test_loss_equals_weighted_bce_over_valid_entries():
 
 
 def test_zero_valid_entries_zero_loss_that_backpropagates():
-    head = build_head()
+    head = build_head(hw=(10, 8))
     feats, centers, states, mask, risk, unknown, _ = _toy_inputs()
     risk[:] = float('nan')  # invalid entries may carry 0/0 targets
     centers[0, 0, 0] = float('nan')
@@ -155,7 +158,7 @@ def test_zero_valid_entries_zero_loss_that_backpropagates():
 
 
 def test_nan_targets_of_invalid_entries_do_not_leak():
-    head = build_head()
+    head = build_head(hw=(10, 8))
     feats, centers, states, mask, risk, unknown, valid = _toy_inputs()
     risk[~valid] = float('nan')
     unknown[~valid] = float('nan')
@@ -168,7 +171,7 @@ def test_nan_targets_of_invalid_entries_do_not_leak():
 
 @pytest.mark.parametrize('use_mask', [True, False])
 def test_mask_token_gradient_only_with_masking(use_mask):
-    head = build_head(**VARIANTS['90K'], use_mask=use_mask)
+    head = build_head(hw=(10, 8), **VARIANTS['90K'], use_mask=use_mask)
     feats, centers, states, mask, risk, unknown, valid = _toy_inputs()
     # Put every centre inside the corridor so masking matters.
     mask[:] = True
@@ -194,3 +197,37 @@ def test_missing_corridor_mask_and_bad_shapes_raise():
     with pytest.raises(ValueError, match='states'):
         head(feats, torch.zeros(1, 2, 3, 2), torch.zeros(1, 2, 3, 3),
              torch.zeros(1, 4, 4, dtype=torch.bool))
+
+
+def test_sampling_follows_a_non_default_grid():
+    """50 x 40 cells over x [-10, 10), y [-20, 20) (0.5 m x 0.8 m): the head
+    samples F at the cell holding each centre, the grid's own geometry."""
+    grid = BEVGrid((-10., -20., -2., 10., 20., 2.), (50, 40))
+    head = _identity_head(channels=1, hw=grid.bev_hw,
+                          pc_range=grid.point_cloud_range)
+    assert head.bev_grid == grid
+    feats = torch.arange(grid.num_cells, dtype=torch.float32).view(
+        1, 1, *grid.bev_hw)
+    # F holds each cell's index q = row * W + col; sample three cell centres,
+    # then check the outer edges map to -1 / 1.
+    x, y = grid.cell_centers()
+    cells = [(0, 0), (7, 3), (49, 39)]
+    pts = torch.tensor([[x[r, c], y[r, c]] for r, c in cells],
+                       dtype=torch.float32).view(1, 3, 1, 2)
+    z = F.grid_sample(head.projector(feats),
+                      head.centers_to_grid(pts).view(1, 3, 1, 2),
+                      align_corners=False).flatten()
+    np.testing.assert_allclose(z.detach().numpy(),
+                               [r * 40 + c for r, c in cells], atol=1e-3)
+    torch.testing.assert_close(
+        head.centers_to_grid(torch.tensor([[-10., -20.], [10., 20.]])),
+        torch.tensor([[-1., -1.], [1., 1.]]))
+
+
+def test_features_off_the_grid_and_no_grid_raise():
+    head = build_head(hw=(10, 8))
+    with pytest.raises(ValueError, match=r'\(B, C, 10, 8\)'):
+        head(torch.randn(1, 256, 8, 10), torch.zeros(1, 2, 3, 2),
+             torch.zeros(1, 2, 3, 4), torch.zeros(1, 8, 10, dtype=torch.bool))
+    with pytest.raises(TypeError, match='bev_grid'):
+        MODELS.build(dict(type='PaverHead'))  # no default grid

@@ -1,6 +1,6 @@
 """PAVER head: corridor masking, pointwise projection, bilinear sampling at
 the action centres and a small MLP predicting risk and unknown logits."""
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, Optional, Tuple
 
 import torch
 import torch.nn as nn
@@ -10,6 +10,7 @@ from mmengine.model import BaseModule
 from torch import Tensor
 
 from mmdet3d.registry import MODELS
+from projects.paver.structures.bev_grid import BEVGrid, GridLike
 
 
 @MODELS.register_module()
@@ -26,6 +27,10 @@ class PaverHead(BaseModule):
     512) and 93,986 (32, 3x3, 512).
 
     Args:
+        bev_grid (dict | BEVGrid): The grid of the BEV features,
+            ``dict(point_cloud_range=(6 values, LiDAR frame, m), bev_hw=(H,
+            W))``; x spans the columns, y the rows. Configs pass the model's
+            ``bev_grid``.
         in_channels (int): BEV channels C. Defaults to 256.
         proj_channels (int): Projector output C_p. Defaults to 16.
         proj_kernel_size (int): Projector kernel, 1 or 3 (padding k // 2).
@@ -35,8 +40,6 @@ class PaverHead(BaseModule):
             unmasked F; the token then gets no gradient).
         use_action_state (bool): Feed the ego-frame state to the MLP
             (ablation: False, the first layer takes C_p inputs).
-        pc_range (Sequence[float]): (x_min, y_min, z_min, x_max, y_max,
-            z_max), metres, LiDAR frame; x spans the columns, y the rows.
         risk_weight (float): Weight of the risk BCE. Defaults to 1.
         unknown_weight (float): Weight of the unknown BCE. Defaults to 0.5;
             the reported ``loss_unknown`` already includes it.
@@ -49,6 +52,7 @@ class PaverHead(BaseModule):
     """
 
     def __init__(self,
+                 bev_grid: GridLike,
                  in_channels: int = 256,
                  proj_channels: int = 16,
                  proj_kernel_size: int = 1,
@@ -56,7 +60,6 @@ class PaverHead(BaseModule):
                  state_dims: int = 4,
                  use_mask: bool = True,
                  use_action_state: bool = True,
-                 pc_range: Sequence[float] = (-15., -30., -2., 15., 30., 2.),
                  risk_weight: float = 1.0,
                  unknown_weight: float = 0.5,
                  sync_avg_factor: bool = True,
@@ -66,15 +69,12 @@ class PaverHead(BaseModule):
         if proj_kernel_size % 2 != 1:
             raise ValueError('PaverHead: proj_kernel_size must be odd, got '
                              f'{proj_kernel_size}')
-        if len(pc_range) != 6:
-            raise ValueError(f'PaverHead: pc_range needs 6 values, got '
-                             f'{pc_range}')
         self.in_channels = in_channels
         self.proj_channels = proj_channels
         self.state_dims = state_dims
         self.use_mask = use_mask
         self.use_action_state = use_action_state
-        self.pc_range = tuple(float(v) for v in pc_range)
+        self.bev_grid = BEVGrid.build(bev_grid)
         self.risk_weight = risk_weight
         self.unknown_weight = unknown_weight
         self.sync_avg_factor = sync_avg_factor
@@ -117,12 +117,17 @@ class PaverHead(BaseModule):
     def centers_to_grid(self, centers: Tensor) -> Tensor:
         """Metric LiDAR (x, y) -> ``grid_sample`` coordinates in [-1, 1].
 
-        ``gx = (x - x_min) / (x_max - x_min) * 2 - 1``, same for y; with
-        ``align_corners=False`` -1 and 1 are the outer edges of the grid.
+        :meth:`BEVGrid.to_grid_sample`: ``gx = (x - x_min) / (x_max - x_min)
+        * 2 - 1``, same for y; with ``align_corners=False`` -1 and 1 are the
+        outer edges of the grid.
+
+        Args:
+            centers (Tensor): LiDAR frame x, y, metres, shape (..., 2).
+
+        Returns:
+            Tensor: (..., 2) ``(gx, gy)``, the dtype of ``centers``.
         """
-        x_min, y_min, _, x_max, y_max, _ = self.pc_range
-        gx = (centers[..., 0] - x_min) / (x_max - x_min) * 2 - 1
-        gy = (centers[..., 1] - y_min) / (y_max - y_min) * 2 - 1
+        gx, gy = self.bev_grid.to_grid_sample(centers[..., 0], centers[..., 1])
         return torch.stack([gx, gy], -1)
 
     def forward(self, bev_feats: Tensor, centers: Tensor, states: Tensor,
@@ -131,7 +136,8 @@ class PaverHead(BaseModule):
         """Risk and unknown logits per action state.
 
         Args:
-            bev_feats (Tensor): F, (B, C, H, W), rows y, cols x.
+            bev_feats (Tensor): F, (B, C, H, W) on ``bev_grid``, rows y,
+                cols x.
             centers (Tensor): Action centres, LiDAR frame, metres,
                 (B, S, T, 2).
             states (Tensor): Ego-frame states (x, y, psi, v) [m, m, rad,
@@ -143,6 +149,11 @@ class PaverHead(BaseModule):
             tuple[Tensor, Tensor]: ``risk_logit`` and ``unknown_logit``, each
             (B, S, T).
         """
+        if tuple(bev_feats.shape[2:]) != self.bev_grid.bev_hw:
+            raise ValueError(
+                f'PaverHead: BEV features {tuple(bev_feats.shape)} are not '
+                f'on its grid {self.bev_grid} (B, C, H, W) = (B, C, '
+                f'{self.bev_grid.h}, {self.bev_grid.w})')
         bs, num_s, num_t = centers.shape[:3]
         if centers.shape != (bs, num_s, num_t, 2) or \
                 states.shape != (bs, num_s, num_t, self.state_dims):
@@ -177,14 +188,18 @@ class PaverHead(BaseModule):
         return logits[..., 0], logits[..., 1]
 
     def _avg_factor(self, valid: Tensor) -> Tensor:
-        """Valid entries per process, averaged over the processes."""
-        count = valid.sum().float()
-        world_size = get_world_size()
-        if self.sync_avg_factor and world_size > 1:
-            count = count.detach().clone()
+        """Valid entries per process, averaged over the processes.
+
+        mmengine's ``all_reduce(op='mean')`` (a no-op without a process
+        group) sums, then divides by the world size. (mmdet's
+        ``reduce_mean`` divides before summing, which rounds differently
+        when the world size is not a power of two.)
+        """
+        count = valid.sum().float()  # a new tensor without grad: in place
+        if self.sync_avg_factor:
             all_reduce(count, op='mean')
         # Only the all-zero case is clamped (count >= 1/world otherwise).
-        return count.clamp(min=1.0 / world_size)
+        return count.clamp(min=1.0 / get_world_size())
 
     def loss(self, risk_logit: Tensor, unknown_logit: Tensor, risk: Tensor,
              unknown: Tensor, valid: Tensor) -> Dict[str, Tensor]:
