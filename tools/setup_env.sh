@@ -13,6 +13,10 @@
 # CUDA too (PyPI's torch 2.13.0 for Linux x86-64 is the CUDA build); or install
 # OpenMMLab's prebuilt mmcv 2.1.0 wheel for your torch/CUDA pair into the venv
 # first (`mim install mmcv==2.1.0`): an importable mmcv.ops is kept as it is.
+# It also installs requirements/gpu.txt (torchvision 0.28.0, paired with torch
+# 2.13.0), through which the nuScenes configs' torchvision://resnet50 ImageNet
+# weights resolve. The CPU set-up cannot load that build and prints how to
+# point the backbone at a local ResNet-50 file instead.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -24,7 +28,27 @@ STAMP="$VENV/.paver-env-ready"
 NSTEPS=6
 
 step() { printf '\033[1m[setup %s/%s]\033[0m %s\n' "$1" "$NSTEPS" "$2"; }
-stack_hash() { cat "$CONSTRAINTS" "$ROOT"/requirements/{runtime,lint}.txt "$ROOT/setup.py" | sha256sum | cut -c1-16; }
+GPU_SETUP=0
+if [[ "${FORCE_CUDA:-0}" == 1 ]]; then GPU_SETUP=1; fi
+# The GPU set-up adds requirements/gpu.txt to the hash (a CPU-ready venv is
+# then completed, not taken as ready); the CPU hash is unchanged by it.
+stack_hash() {
+  { cat "$CONSTRAINTS" "$ROOT"/requirements/{runtime,lint}.txt "$ROOT/setup.py"
+    if [[ "$GPU_SETUP" == 1 ]]; then cat "$ROOT/requirements/gpu.txt"; fi
+  } | sha256sum | cut -c1-16
+}
+torchvision_ok() {
+  "$VENV/bin/python" -c 'import torchvision.models
+torchvision.models.get_model_weights("resnet50")' >/dev/null 2>&1
+}
+# CPU set-up: torchvision (and with it torchvision://resnet50) is unavailable.
+torchvision_note() {
+  torchvision_ok && return 0
+  echo "[setup] no torchvision (CPU set-up): the nuScenes configs start ResNet-50 from"
+  echo "  torchvision://resnet50. Download https://download.pytorch.org/models/resnet50-0676ba61.pth"
+  echo "  and add --cfg-options model.img_backbone.init_cfg.checkpoint=/path/to/resnet50-0676ba61.pth"
+  echo "  to tools/train.py (the demo config needs no ImageNet weights)."
+}
 imports_ok() {
   "$VENV/bin/python" -c 'import mmcv.ops, mmdet.models, mmdet3d.models, projects.paver' \
     >/dev/null 2>&1
@@ -32,6 +56,7 @@ imports_ok() {
 
 if [[ -f "$STAMP" && "$(cat "$STAMP")" == "$(stack_hash)" ]] && imports_ok; then
   echo "[setup] environment ready: $VENV (delete $STAMP to reinstall)"
+  torchvision_note
   exit 0
 fi
 
@@ -42,6 +67,10 @@ PIP=("$VENV/bin/python" -m pip "${PIP_FLAGS[@]}")
 
 step 2 "torch 2.13.0 and mmengine 0.10.7"
 "${PIP[@]}" install -q -c "$CONSTRAINTS" torch mmengine numpy opencv-python
+if [[ "$GPU_SETUP" == 1 ]]; then
+  echo "  GPU set-up: torchvision for the ImageNet backbone weights"
+  "${PIP[@]}" install -q -c "$CONSTRAINTS" -r "$ROOT/requirements/gpu.txt"
+fi
 
 step 3 "mmcv 2.1.0 with its compiled ops"
 if "$VENV/bin/python" -c 'import mmcv.ops' >/dev/null 2>&1; then
@@ -75,5 +104,12 @@ step 5 "PAVER (editable)"
 
 step 6 "import check"
 "$VENV/bin/python" -c 'import mmcv.ops, mmdet.models, mmdet3d.models, projects.paver; import mmcv, mmdet, mmdet3d, torch; print(f"  torch {torch.__version__}, mmcv {mmcv.__version__}, mmdet {mmdet.__version__}, mmdet3d {mmdet3d.__version__}")'
+if [[ "$GPU_SETUP" == 1 ]] && ! torchvision_ok; then
+  echo "torchvision does not load with this torch; check requirements/gpu.txt against" >&2
+  "$VENV/bin/python" -c 'import torch; print(f"  torch {torch.__version__}")' >&2
+  "$VENV/bin/python" -c 'import torchvision.models' >&2 || true
+  exit 1
+fi
 stack_hash >"$STAMP"
 echo "[setup] environment ready: $VENV"
+torchvision_note

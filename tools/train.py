@@ -23,6 +23,8 @@ from mmengine.runner import Runner
 # Run from a checkout without installing: make `projects.paver` importable.
 sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
 from projects.paver.engine import allow_runner_checkpoints  # noqa: E402
+from projects.paver.engine.backbone_weights import \
+    torchvision_weights_problem  # noqa: E402
 
 
 def parse_args() -> argparse.Namespace:
@@ -121,6 +123,9 @@ def build_cfg(args: argparse.Namespace) -> Config:
 
 def main() -> None:
     cfg = build_cfg(parse_args())
+    problem = torchvision_weights_problem(cfg, cfg.filename)  # fail early
+    if problem:
+        raise SystemExit(problem)
     runner = (Runner.from_cfg(cfg) if 'runner_type' not in cfg else
               RUNNERS.build(cfg))
     runner.train()
