@@ -12,7 +12,12 @@ default_hooks = dict(
     timer=dict(type='IterTimerHook'),
     logger=dict(type='LoggerHook', interval=50),
     param_scheduler=dict(type='ParamSchedulerHook'),
-    checkpoint=dict(type='CheckpointHook', interval=1),
+    # Written to a temporary file and renamed: a kill during a save never
+    # leaves a truncated checkpoint behind.
+    checkpoint=dict(
+        type='CheckpointHook',
+        interval=1,
+        backend_args=dict(backend='paver_atomic_local')),
     sampler_seed=dict(type='DistSamplerSeedHook'))
 
 env_cfg = dict(
@@ -21,8 +26,11 @@ env_cfg = dict(
     dist_cfg=dict(backend='nccl'))
 
 # Evidence map, corridor, targets and predictions of one sample every 500
-# iterations, to <work_dir>/paver_vis and to TensorBoard.
-custom_hooks = [dict(type='PaverVisualizationHook', interval=500)]
+# iterations, to <work_dir>/paver_vis and to TensorBoard. bev_grid: the
+# model's, filled in by the experiment file.
+custom_hooks = [
+    dict(type='PaverVisualizationHook', bev_grid=None, interval=500)
+]
 vis_backends = [dict(type='LocalVisBackend'), dict(type='TensorboardVisBackend')]
 visualizer = dict(
     type='Det3DLocalVisualizer', vis_backends=vis_backends, name='visualizer')
