@@ -1,65 +1,88 @@
 """The analysis tools' model plumbing on a reduced PAVER model: checkpoint
-checks, BEV extraction, and the correct-input row against ``predict``."""
+checks, BEV extraction, the config's grid, and the correct-input row
+against ``predict``."""
 import copy
-import os.path as osp
-
 import numpy as np
+import os.path as osp
 import pytest
 import torch
 from mmengine import Config
 from mmengine.structures import BaseDataElement
 
 from mmdet3d.structures import Det3DDataSample
-from projects.paver.evaluation.frozen_controls import (InterventionAccumulator,
-                                                       run_controls)
-from projects.paver.evaluation.frozen_runner import (build_frozen_model,
-                                                     forward_bev, stack_gt)
-from projects.paver.evaluation.interventions import make_cell_permutation
+from projects.paver.analysis.frozen_controls import (CONTROL_FIELDS,
+                                                     InterventionAccumulator,
+                                                     run_controls)
+from projects.paver.analysis.frozen_runner import (build_frozen_model,
+                                                   config_bev_grid,
+                                                   forward_bev)
+from projects.paver.analysis.interventions import make_cell_permutation
 from projects.paver.evaluation.stats import bce_with_logits
+from projects.paver.structures import BEVGrid
+from projects.paver.structures.paver_targets import stack_targets
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+MODEL_CFG = osp.join(ROOT, 'configs', 'paver', '_base_', 'models',
+                     'paver_vad-tiny.py')
 IMG_HW, BEV, S, T = (64, 96), 20, 3, 4
 
 
 @pytest.fixture(scope='module')
 def cfg() -> Config:
-    import projects.paver  # noqa: F401  (registers the modules)
+    """VAD-Tiny's model at test size (ResNet-18, one encoder layer) on its
+    config's range at BEV x BEV cells."""
     from mmengine.registry import init_default_scope
+
+    import projects.paver.models  # noqa: F401  (registers the modules)
     init_default_scope('mmdet3d')
-    model = copy.deepcopy(Config.fromfile(osp.join(
-        ROOT, 'configs', 'paver', '_base_', 'models',
-        'paver_vad-tiny.py')).model.to_dict())
+    base = Config.fromfile(MODEL_CFG)
+    grid = BEVGrid(config_bev_grid(base).point_cloud_range, (BEV, BEV))
+    model = copy.deepcopy(base.model.to_dict())
     model['img_backbone'].update(depth=18)
     model['img_neck'].update(in_channels=[512])
     head = model['pts_bbox_head']
-    head.update(bev_h=BEV, bev_w=BEV)
-    head['positional_encoding'].update(row_num_embed=BEV, col_num_embed=BEV)
+    head['bev_grid'] = grid.to_dict()
+    # The encoder fills these from its grid.
+    for key in ('row_num_embed', 'col_num_embed'):
+        head['positional_encoding'].pop(key, None)
+    head['transformer']['encoder'].pop('pc_range', None)
     head['transformer']['encoder']['num_layers'] = 1
-    return Config(dict(model=model))
+    model['paver_head']['bev_grid'] = grid.to_dict()
+    return Config(dict(model=model, bev_grid=grid.to_dict()))
 
 
 def _batch(num: int, seed: int = 0) -> dict:
     gen = torch.Generator().manual_seed(seed)
     # Forward-looking pinhole cameras; the exact rig does not matter here.
-    cam = np.array([[40., 0, 48, 0], [0, 40., 32, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
-    lidar2cam = np.array([[1., 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
+    cam = np.array([[40., 0, 48, 0], [0, 40., 32, 0], [0, 0, 1, 0],
+                    [0, 0, 0, 1]])
+    lidar2cam = np.array([[1., 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0],
+                          [0, 0, 0, 1]])
     samples = []
     for i in range(num):
-        ds = Det3DDataSample(metainfo=dict(
-            lidar2img=[cam @ lidar2cam] * 6, img_shape=[IMG_HW] * 6,
-            can_bus=np.zeros(18), token=f't{i}', scene_token=f's{i % 2}'))
+        ds = Det3DDataSample(
+            metainfo=dict(
+                lidar2img=[cam @ lidar2cam] * 6,
+                img_shape=[IMG_HW] * 6,
+                can_bus=np.zeros(18),
+                token=f't{i}',
+                scene_token=f's{i % 2}'))
         valid = torch.rand(S, T, generator=gen) > 0.2
         ds.gt_paver = BaseDataElement(
-            states=torch.randn(S, T, 4, generator=gen),
-            centers=(torch.rand(S, T, 2, generator=gen) - 0.5) * 20,
-            risk=torch.rand(S, T, generator=gen),
-            unknown=torch.rand(S, T, generator=gen), valid=valid,
+            action_states=torch.randn(S, T, 4, generator=gen),
+            action_centers=(torch.rand(S, T, 2, generator=gen) - 0.5) * 20,
+            risk_target=torch.rand(S, T, generator=gen),
+            unknown_target=torch.rand(S, T, generator=gen),
+            target_valid=valid,
             corridor_mask=torch.rand(BEV, BEV, generator=gen) > 0.9,
-            evidence_map=torch.randint(0, 3, (BEV, BEV), generator=gen,
-                                       dtype=torch.uint8))
+            evidence_map=torch.randint(
+                0, 3, (BEV, BEV), generator=gen, dtype=torch.uint8))
         samples.append(ds)
-    imgs = [torch.randint(0, 256, (6, 3, *IMG_HW), generator=gen,
-                          dtype=torch.uint8) for _ in range(num)]
+    imgs = [
+        torch.randint(
+            0, 256, (6, 3, *IMG_HW), generator=gen, dtype=torch.uint8)
+        for _ in range(num)
+    ]
     return dict(inputs=dict(img=imgs), data_samples=samples)
 
 
@@ -73,17 +96,19 @@ def test_checkpoint_checks(cfg, tmp_path):
     state = model.state_dict()
     full = str(tmp_path / 'full.pth')
     torch.save(dict(state_dict=state), full)
-    loaded = build_frozen_model(cfg, full, seed=1,
-                                require_prefixes=('paver_head.', ))
+    loaded = build_frozen_model(
+        cfg, full, seed=1, require_prefixes=('paver_head.', ))
     torch.testing.assert_close(loaded.paver_head.mask_token,
                                model.paver_head.mask_token)
     encoder_only = str(tmp_path / 'encoder.pth')
-    torch.save(dict(state_dict={k: v for k, v in state.items()
-                                if not k.startswith('paver_head.')}),
-               encoder_only)
+    torch.save(
+        dict(state_dict={
+            k: v
+            for k, v in state.items() if not k.startswith('paver_head.')
+        }), encoder_only)
     with pytest.raises(KeyError, match='paver_head'):
-        build_frozen_model(cfg, encoder_only,
-                           require_prefixes=('paver_head.', ))
+        build_frozen_model(
+            cfg, encoder_only, require_prefixes=('paver_head.', ))
     with pytest.raises(FileNotFoundError, match='nope.pth'):
         build_frozen_model(cfg, str(tmp_path / 'nope.pth'))
 
@@ -93,8 +118,9 @@ def test_correct_row_equals_predict(cfg):
     batch = _batch(3)
     bev, samples = forward_bev(model, batch)
     assert bev.shape == (3, 256, BEV, BEV)
-    gt = stack_gt(samples, bev.device)
-    assert gt['valid'].dtype == torch.bool and gt['centers'].shape == (3, S, T, 2)
+    gt = stack_targets(samples, CONTROL_FIELDS, bev.device)
+    assert gt['target_valid'].dtype == torch.bool
+    assert gt['action_centers'].shape == (3, S, T, 2)
     acc = InterventionAccumulator()
     tokens = [s.metainfo['token'] for s in samples]
     scenes = [s.metainfo['scene_token'] for s in samples]
@@ -103,7 +129,7 @@ def test_correct_row_equals_predict(cfg):
     with torch.no_grad():
         data = model.data_preprocessor(_batch(3), False)
         preds = model(**data, mode='predict')
-    valid = torch.stack([p.pred_paver.valid for p in preds])
+    valid = torch.stack([p.pred_paver.target_valid for p in preds])
     logit = torch.stack([p.pred_paver.risk_logit for p in preds])
     target = torch.stack([p.pred_paver.risk_target for p in preds])
     expected = bce_with_logits(logit[valid].numpy(), target[valid].numpy())
@@ -115,6 +141,7 @@ def test_correct_row_equals_predict(cfg):
     for name in ('cross_scene', 'zero_context', 'spatial_permutation',
                  'action_permutation'):
         assert summary[name]['risk']['delta'] != 0.0, name
-    with pytest.raises(KeyError, match='gt_paver.evidence_map'):
-        stack_gt([Det3DDataSample(gt_paver=BaseDataElement())], bev.device,
-                 keys=('evidence_map', ))
+    # The grid the controls permute is the config's.
+    assert config_bev_grid(cfg).bev_hw == (BEV, BEV) == bev.shape[2:]
+    with pytest.raises(KeyError, match='no top-level bev_grid'):
+        config_bev_grid(Config(dict(model=cfg.model)))

@@ -1,23 +1,23 @@
 """Each frozen-predictor intervention changes exactly what it names."""
 import math
-
 import numpy as np
 import pytest
 import torch
 
-from projects.paver.evaluation.frozen_controls import (InterventionAccumulator,
-                                                       apply_intervention,
-                                                       evaluate_batch,
-                                                       format_table,
-                                                       run_controls)
-from projects.paver.evaluation.interventions import (INTERVENTIONS,
-                                                     cross_scene_bev,
-                                                     cross_scene_donors,
-                                                     cross_scene_order,
-                                                     make_cell_permutation,
-                                                     permute_actions,
-                                                     permute_cells,
-                                                     zero_context)
+from projects.paver.analysis.frozen_controls import (InterventionAccumulator,
+                                                     apply_intervention,
+                                                     evaluate_batch,
+                                                     format_table,
+                                                     run_controls)
+# yapf: disable
+from projects.paver.analysis.interventions import (INTERVENTIONS,
+                                                   cross_scene_bev,
+                                                   cross_scene_donors,
+                                                   cross_scene_order,
+                                                   make_cell_permutation,
+                                                   permute_actions,
+                                                   permute_cells, zero_context)
+# yapf: enable
 from projects.paver.evaluation.stats import bce_with_logits
 
 B, C, H, W, S, T = 2, 3, 4, 5, 3, 2
@@ -78,8 +78,8 @@ def test_permute_actions_keeps_the_set_of_valid_actions():
         assert not (src == idx).any()  # every valid entry changed
         inv = torch.nonzero(~flat_valid[b]).squeeze(1)
         assert torch.equal(source[b, inv], inv)  # invalid ones untouched
-        for name, before, after in (('states', states, s_out),
-                                    ('centers', centers, c_out),
+        for name, before, after in (('states', states,
+                                     s_out), ('centers', centers, c_out),
                                     ('headings', headings, extra['headings'])):
             fb = before[b].reshape(S * T, -1)
             fa = after[b].reshape(S * T, -1)
@@ -92,8 +92,8 @@ def test_permute_actions_keeps_the_set_of_valid_actions():
     assert torch.equal(src[0], torch.arange(S * T))
     # Per-sample seeds: a sample's permutation ignores its batch.
     _, _, _, both = permute_actions(states, centers, valid, seed=[7, 8])
-    _, _, _, alone = permute_actions(states[1:], centers[1:], valid[1:],
-                                     seed=[8])
+    _, _, _, alone = permute_actions(
+        states[1:], centers[1:], valid[1:], seed=[8])
     assert torch.equal(both[1], alone[0])
     with pytest.raises(ValueError, match='2 seeds for a batch of 1'):
         permute_actions(states[:1], centers[:1], valid[:1], seed=[1, 2])
@@ -107,7 +107,8 @@ def test_cross_scene_order_and_donors():
     for p in range(1, len(order)):
         assert scenes[order[p]] != scenes[order[p - 1]]
     donor = cross_scene_donors(order)
-    assert sorted(donor.tolist()) == list(range(len(scenes)))  # each donates once
+    assert sorted(donor.tolist()) == list(range(
+        len(scenes)))  # each donates once
     same = sum(scenes[i] == scenes[donor[i]] for i in range(len(scenes)))
     assert same <= 1  # only the wrap-around pair may share a scene
     # One scene: still another sample; one sample: itself.
@@ -130,11 +131,21 @@ def test_apply_intervention_changes_only_its_input():
     perm = make_cell_permutation(H, W)
     changed = {}
     for name in INTERVENTIONS:
-        out = apply_intervention(name, bev, centers, states, corridor, valid,
-                                 donor_bev=donor, cell_perm=perm, seed=0)
+        out = apply_intervention(
+            name,
+            bev,
+            centers,
+            states,
+            corridor,
+            valid,
+            donor_bev=donor,
+            cell_perm=perm,
+            seed=0)
         ref = (bev, centers, states, corridor)
-        changed[name] = [k for k, (a, r) in enumerate(zip(out, ref))
-                         if not torch.equal(a, r)]
+        changed[name] = [
+            k for k, (a, r) in enumerate(zip(out, ref))
+            if not torch.equal(a, r)
+        ]
     assert changed['correct'] == []
     assert changed['cross_scene'] == [0]
     assert changed['zero_context'] == [0]
@@ -143,14 +154,16 @@ def test_apply_intervention_changes_only_its_input():
     with pytest.raises(KeyError, match='unknown intervention'):
         apply_intervention('nope', bev, centers, states, corridor, valid)
     with pytest.raises(ValueError, match='donor_bev'):
-        apply_intervention('cross_scene', bev, centers, states, corridor, valid)
+        apply_intervention('cross_scene', bev, centers, states, corridor,
+                           valid)
 
 
 def _toy_head(bev, centers, states, corridor):
     """Logits that depend on every input the interventions touch."""
     b = bev.shape[0]
     ctx = bev[:, 0].reshape(b, -1)[:, :S * T].reshape(b, S, T)
-    risk = ctx + states[..., 0] + 0.1 * corridor.float().mean((1, 2))[:, None, None]
+    risk = ctx + states[..., 0] + 0.1 * corridor.float().mean(
+        (1, 2))[:, None, None]
     return risk, ctx - centers[..., 1]
 
 
@@ -166,12 +179,24 @@ def test_accumulator_bce_bootstrap_and_table():
         risk[~valid] = float('nan')  # invalid targets may be NaN
         scenes = [f's{(2 * k) % 4}', f's{(2 * k + 1) % 4}']
         tokens = [f't{2 * k}', f't{2 * k + 1}']
-        evaluate_batch(_toy_head, acc, bev, centers, states, corridor, risk,
-                       unknown, valid, scenes, tokens, perm,
-                       donor_bev=_inputs(k + 10)[0], seed=k)
+        evaluate_batch(
+            _toy_head,
+            acc,
+            bev,
+            centers,
+            states,
+            corridor,
+            risk,
+            unknown,
+            valid,
+            scenes,
+            tokens,
+            perm,
+            donor_bev=_inputs(k + 10)[0],
+            seed=k)
         r_logit, _ = _toy_head(bev, centers, states, corridor)
-        all_correct.append(bce_with_logits(r_logit[valid].numpy(),
-                                           risk[valid].numpy()))
+        all_correct.append(
+            bce_with_logits(r_logit[valid].numpy(), risk[valid].numpy()))
     summary = acc.summarize(num_bootstrap=200, seed=0)
     assert list(summary) == list(INTERVENTIONS)
     correct = summary['correct']
@@ -200,9 +225,18 @@ def test_accumulator_rejects_mismatched_samples():
     acc = InterventionAccumulator(('correct', 'zero_context'))
     bev, states, centers, corridor, valid = _inputs()
     risk = torch.zeros(B, S, T)
-    evaluate_batch(_toy_head, acc, bev, centers, states, corridor, risk, risk,
-                   valid, ['a', 'b'], ['t0', 't1'], make_cell_permutation(H, W),
-                   names=('correct', ))
+    evaluate_batch(
+        _toy_head,
+        acc,
+        bev,
+        centers,
+        states,
+        corridor,
+        risk,
+        risk,
+        valid, ['a', 'b'], ['t0', 't1'],
+        make_cell_permutation(H, W),
+        names=('correct', ))
     with pytest.raises(ValueError, match="'zero_context' was evaluated"):
         acc.summarize(num_bootstrap=10)
 
@@ -210,6 +244,7 @@ def test_accumulator_rejects_mismatched_samples():
 def _controls(scenes, order, batch_size):
     """run_controls over synthetic batches in ``order``: sample i's BEV is
     constant i, its states are seeded by i."""
+
     def head(bev, centers, states, corridor):
         risk = bev[:, 0, 0, 0][:, None, None].expand(-1, 2, 2)
         return risk, risk + states[..., 0] + centers[..., 1]
@@ -221,15 +256,15 @@ def _controls(scenes, order, batch_size):
             bev = bev.expand(-1, 2, 3, 3).clone()
             gens = [torch.Generator().manual_seed(i) for i in idx]
             gt = dict(
-                centers=torch.stack([torch.randn(2, 2, 2, generator=g)
-                                     for g in gens]),
-                states=torch.stack([torch.randn(2, 2, 4, generator=g)
-                                    for g in gens]),
+                action_centers=torch.stack(
+                    [torch.randn(2, 2, 2, generator=g) for g in gens]),
+                action_states=torch.stack(
+                    [torch.randn(2, 2, 4, generator=g) for g in gens]),
                 corridor_mask=torch.zeros(len(idx), 3, 3, dtype=torch.bool),
-                risk=torch.zeros(len(idx), 2, 2),
-                unknown=torch.stack([torch.rand(2, 2, generator=g)
-                                     for g in gens]),
-                valid=torch.ones(len(idx), 2, 2, dtype=torch.bool))
+                risk_target=torch.zeros(len(idx), 2, 2),
+                unknown_target=torch.stack(
+                    [torch.rand(2, 2, generator=g) for g in gens]),
+                target_valid=torch.ones(len(idx), 2, 2, dtype=torch.bool))
             yield bev, gt, [scenes[i] for i in idx], [str(i) for i in idx], idx
 
     acc = InterventionAccumulator()

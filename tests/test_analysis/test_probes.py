@@ -1,13 +1,13 @@
 """Evidence probes on synthetic BEV features with a known answer."""
 import math
-
 import numpy as np
 import pytest
 
-from projects.paver.evaluation.probes import (CLASSES, REGIONS, ProbeDataset,
-                                              fit_probe, format_probe_table,
-                                              probe_regions, region_masks,
-                                              select_cells, split_train_test)
+from projects.paver.analysis.probes import (CLASSES, REGIONS, ProbeDataset,
+                                            fit_probe, format_per_class_table,
+                                            format_probe_table, probe_regions,
+                                            region_masks, select_cells,
+                                            split_train_test)
 
 H, W, C = 20, 16, 8
 
@@ -108,3 +108,9 @@ def test_probe_table_lists_regions_and_models():
                  'paver', 'ring radius 2 cells'):
         assert text in table
     assert CLASSES == (0, 1, 2)
+    per_class = format_per_class_table(dict(random=res))
+    rows = per_class.splitlines()
+    # Title, rule, header, rule, one row per region, rule.
+    assert len(rows) == 5 + len(REGIONS)
+    assert 'unknown' in rows[2] and 'occupied' in rows[2]
+    assert f"{res['corridor']['per_class'][1]:.4f}" in rows[4]

@@ -1,25 +1,39 @@
-"""tools/visualize_targets.py on the real frame: a picture and its figures."""
-import glob
-import os.path as osp
-
+"""The target picture of tools/visualize_targets.py on the real frame:
+through the package functions the tool calls, and the tool itself."""
 import cv2
+import glob
 import numpy as np
+import os.path as osp
 import pytest
+import subprocess
+import sys
+from mmengine.config import Config
 
-from tests.conftest import load_tool
+from projects.paver.analysis.frozen_runner import config_bev_grid
+from projects.paver.analysis.target_preview import (load_samples, raw_boxes,
+                                                    run_targets, target_steps)
+from projects.paver.visualization import render_target_sample
 
-vis = load_tool('visualize_targets')
+ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+CONFIG = osp.join(ROOT, 'configs', 'paver',
+                  'paver_vad-tiny_4xb4-cosine-20e_nus.py')
 
 
-def test_real_frame_picture_and_stats(nuscenes_demo_dir, tmp_path):
+@pytest.fixture(scope='module')
+def grid():
+    return config_bev_grid(Config.fromfile(CONFIG))
+
+
+def test_real_frame_picture_and_stats(nuscenes_demo_dir, grid, tmp_path):
     info, = glob.glob(osp.join(nuscenes_demo_dir, '*.pkl'))
-    sample, = vis.load_samples(info, nuscenes_demo_dir)
+    sample, = load_samples(info, nuscenes_demo_dir)
     sample['ego_speed'], sample['speed_source'] = 7.5, 'given'
-    results = vis.run_targets(sample, vis.target_steps((100, 100)))
+    results = run_targets(sample, target_steps(grid))
     out = str(tmp_path / 'real.png')
-    stats = vis.render_sample(results, out, vis.raw_boxes(info).get(results['token']),
-                              camera=True)
+    stats = render_target_sample(
+        results, out, grid, raw_boxes(info).get(results['token']), camera=True)
     mask, valid = results['corridor_mask'], results['target_valid']
+    assert mask.shape == grid.bev_hw == (100, 100)
     assert stats['coverage'] == pytest.approx(mask.mean())
     assert stats['valid'] == pytest.approx(valid.mean())
     assert stats['risk'] == pytest.approx(results['risk_target'][valid].mean())
@@ -27,7 +41,28 @@ def test_real_frame_picture_and_stats(nuscenes_demo_dir, tmp_path):
     rows = np.nonzero(mask)[0]
     assert stats['forward'] == 1.0 and rows.min() >= 50
     img = cv2.imread(out)
-    assert img.shape == (960, 1200, 3)  # 15 x 12 inches at 80 dpi, camera beside
+    assert img.shape == (960, 1200, 3
+                         )  # 15 x 12 inches at 80 dpi, camera beside
     # The three evidence colours and the corridor tint are all in the picture.
     colours = {tuple(c) for c in img.reshape(-1, 3)[::7]}
     assert {(154, 154, 154), (255, 255, 255), (17, 17, 17)} <= colours
+
+
+def test_the_tool_on_the_real_frame(nuscenes_demo_dir, tmp_path):
+    """Run as a user does; ``--bev 200`` redraws the config's range at
+    200 x 200 cells."""
+    info, = glob.glob(osp.join(nuscenes_demo_dir, '*.pkl'))
+    proc = subprocess.run([
+        sys.executable,
+        osp.join(ROOT, 'tools',
+                 'visualize_targets.py'), '--info', info, '--data-root',
+        nuscenes_demo_dir, '--speed', '7.5', '--bev', '200', '--out-dir',
+        str(tmp_path)
+    ],
+                          capture_output=True,
+                          text=True,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    png, = glob.glob(str(tmp_path / '*_200.png'))
+    assert cv2.imread(png).shape == (960, 600, 3)  # 7.5 x 12 in, no camera
+    assert 'coverage' in proc.stdout and 'forward 100.0 %' in proc.stdout

@@ -1,37 +1,43 @@
 """Frozen-predictor controls: run the head under each intervention, pool the
 BCE per scene, bootstrap scenes, format the paper's table.
 
-The model-free pieces live here so that ``tools/analysis/frozen_interventions.py``
-stays a thin loop over a dataset and the numbers can be tested on synthetic
-heads.
+The model-free pieces live here so that the numbers can be tested on
+synthetic heads; :mod:`.intervention_runner` feeds them a frozen model over
+a dataset split (``tools/analysis/frozen_interventions.py``).
 """
-from typing import (Callable, Dict, Iterable, List, Optional, Sequence,
-                    Tuple, Union)
-
 import numpy as np
 import torch
+from terminaltables import AsciiTable
 from torch import Tensor
+from typing import (Callable, Dict, Iterable, List, Optional, Sequence, Tuple,
+                    Union)
 
+from ..evaluation.stats import bce_with_logits, scene_bootstrap
 from .interventions import (INTERVENTION_LABELS, INTERVENTIONS,
                             cross_scene_bev, permute_actions, permute_cells,
                             zero_context)
-from .stats import bce_with_logits, scene_bootstrap
+
+#: ``gt`` fields :func:`run_controls` passes to the head and the accumulator,
+#: in the order of :func:`evaluate_batch`'s arguments.
+CONTROL_FIELDS = ('action_centers', 'action_states', 'corridor_mask',
+                  'risk_target', 'unknown_target', 'target_valid')
 
 # head_fn(bev (B,C,H,W), centers (B,S,T,2), states (B,S,T,4),
 #         corridor_mask (B,H,W)) -> (risk_logit (B,S,T), unknown_logit (B,S,T))
 HeadFn = Callable[[Tensor, Tensor, Tensor, Tensor], Tuple[Tensor, Tensor]]
 
 
-def apply_intervention(name: str,
-                       bev: Tensor,
-                       centers: Tensor,
-                       states: Tensor,
-                       corridor_mask: Tensor,
-                       valid: Tensor,
-                       donor_bev: Optional[Tensor] = None,
-                       cell_perm: Optional[Tensor] = None,
-                       seed: Union[int, Sequence[int]] = 0
-                       ) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
+def apply_intervention(
+    name: str,
+    bev: Tensor,
+    centers: Tensor,
+    states: Tensor,
+    corridor_mask: Tensor,
+    valid: Tensor,
+    donor_bev: Optional[Tensor] = None,
+    cell_perm: Optional[Tensor] = None,
+    seed: Union[int,
+                Sequence[int]] = 0) -> Tuple[Tensor, Tensor, Tensor, Tensor]:
     """Head inputs under one intervention (see :mod:`.interventions`).
 
     Args:
@@ -51,7 +57,8 @@ def apply_intervention(name: str,
         return bev, centers, states, corridor_mask
     if name == 'cross_scene':
         if donor_bev is None:
-            raise ValueError("apply_intervention('cross_scene') needs donor_bev")
+            raise ValueError(
+                "apply_intervention('cross_scene') needs donor_bev")
         return cross_scene_bev(bev, donor_bev), centers, states, corridor_mask
     if name == 'zero_context':
         return zero_context(bev), centers, states, corridor_mask
@@ -82,7 +89,8 @@ class InterventionAccumulator:
         self.tokens: Dict[str, List[str]] = {n: [] for n in self.names}
         self.counts: Dict[str, List[int]] = {n: [] for n in self.names}
         self.sums: Dict[str, Dict[str, List[float]]] = {
-            n: dict(risk=[], unknown=[]) for n in self.names
+            n: dict(risk=[], unknown=[])
+            for n in self.names
         }
 
     def add(self, name: str, risk_logit: Tensor, unknown_logit: Tensor,
@@ -106,7 +114,8 @@ class InterventionAccumulator:
             for key, (logit, target) in arrays.items():
                 lo = logit[b].detach().float().cpu().numpy()[sel]
                 ta = target[b].detach().float().cpu().numpy()[sel]
-                self.sums[name][key].append(float(bce_with_logits(lo, ta).sum()))
+                self.sums[name][key].append(
+                    float(bce_with_logits(lo, ta).sum()))
             self.counts[name].append(int(sel.sum()))
             self.scenes[name].append(str(scene_tokens[b]))
             self.tokens[name].append(str(tokens[b]))
@@ -124,7 +133,9 @@ class InterventionAccumulator:
             out['count'][k] += self.counts[name][b]
         return out
 
-    def summarize(self, num_bootstrap: int = 1000, seed: int = 0,
+    def summarize(self,
+                  num_bootstrap: int = 1000,
+                  seed: int = 0,
                   alpha: float = 0.05) -> Dict[str, dict]:
         """Point estimates, scene-bootstrap intervals and paired deltas.
 
@@ -140,29 +151,42 @@ class InterventionAccumulator:
         out = {}
         for name in self.names:
             if sorted(zip(self.tokens[name], self.scenes[name])) != ref_keys:
-                raise ValueError(f'intervention {name!r} was evaluated on other '
-                                 f'samples than {ref_name!r}')
+                raise ValueError(
+                    f'intervention {name!r} was evaluated on other '
+                    f'samples than {ref_name!r}')
             cur = self.per_scene(name, scenes)
             if not np.array_equal(cur['count'], ref['count']):
                 raise ValueError(f'intervention {name!r}: valid-entry counts '
                                  f'differ from {ref_name!r}')
-            row = dict(num_samples=len(self.tokens[name]),
-                       num_valid=int(cur['count'].sum()),
-                       num_scenes=len(scenes))
+            row = dict(
+                num_samples=len(self.tokens[name]),
+                num_valid=int(cur['count'].sum()),
+                num_scenes=len(scenes))
             for key in ('risk', 'unknown'):
                 # Same seed for every row: the same scene draws everywhere.
                 row[key] = scene_bootstrap(
-                    cur[key], cur['count'], num_samples=num_bootstrap,
-                    seed=seed, alpha=alpha, reference=ref[key])
+                    cur[key],
+                    cur['count'],
+                    num_samples=num_bootstrap,
+                    seed=seed,
+                    alpha=alpha,
+                    reference=ref[key])
             out[name] = row
         return out
 
 
-def evaluate_batch(head_fn: HeadFn, accumulator: InterventionAccumulator,
-                   bev: Tensor, centers: Tensor, states: Tensor,
-                   corridor_mask: Tensor, risk: Tensor, unknown: Tensor,
-                   valid: Tensor, scene_tokens: Sequence[str],
-                   tokens: Sequence[str], cell_perm: Tensor,
+def evaluate_batch(head_fn: HeadFn,
+                   accumulator: InterventionAccumulator,
+                   bev: Tensor,
+                   centers: Tensor,
+                   states: Tensor,
+                   corridor_mask: Tensor,
+                   risk: Tensor,
+                   unknown: Tensor,
+                   valid: Tensor,
+                   scene_tokens: Sequence[str],
+                   tokens: Sequence[str],
+                   cell_perm: Tensor,
                    donor_bev: Optional[Tensor] = None,
                    seed: Union[int, Sequence[int]] = 0,
                    names: Optional[Sequence[str]] = None) -> None:
@@ -176,16 +200,25 @@ def evaluate_batch(head_fn: HeadFn, accumulator: InterventionAccumulator,
         for name in names:
             if name == 'cross_scene' and donor_bev is None:
                 continue
-            args = apply_intervention(name, bev, centers, states,
-                                      corridor_mask, valid, donor_bev=donor_bev,
-                                      cell_perm=cell_perm, seed=seed)
+            args = apply_intervention(
+                name,
+                bev,
+                centers,
+                states,
+                corridor_mask,
+                valid,
+                donor_bev=donor_bev,
+                cell_perm=cell_perm,
+                seed=seed)
             risk_logit, unknown_logit = head_fn(*args)
             accumulator.add(name, risk_logit, unknown_logit, risk, unknown,
                             valid, scene_tokens, tokens)
 
 
-def run_controls(batches: Iterable[tuple], head_fn: HeadFn,
-                 accumulator: InterventionAccumulator, cell_perm: Tensor,
+def run_controls(batches: Iterable[tuple],
+                 head_fn: HeadFn,
+                 accumulator: InterventionAccumulator,
+                 cell_perm: Tensor,
                  seed: int = 0) -> None:
     """Evaluate every intervention of ``accumulator`` over a stream of batches.
 
@@ -196,8 +229,9 @@ def run_controls(batches: Iterable[tuple], head_fn: HeadFn,
 
     Args:
         batches (Iterable[tuple]): ``(bev (B, C, H, W), gt, groups, tokens,
-            indices)``; ``gt`` holds ``centers``, ``states``,
-            ``corridor_mask``, ``risk``, ``unknown``, ``valid`` (B, ...);
+            indices)``; ``gt`` holds the :data:`CONTROL_FIELDS` (B, ...) as
+            :func:`~projects.paver.structures.paver_targets.stack_targets`
+            returns them;
             ``groups`` are the bootstrap units (scene tokens); ``indices``
             (B ints, the dataset indices) seed each sample's action
             permutation, so no result depends on the batch size.
@@ -211,11 +245,17 @@ def run_controls(batches: Iterable[tuple], head_fn: HeadFn,
     first = None
     prev_bev = None
     for bev, gt, groups, tokens, indices in batches:
-        head_args = tuple(gt[k] for k in ('centers', 'states', 'corridor_mask',
-                                          'risk', 'unknown', 'valid'))
-        evaluate_batch(head_fn, accumulator, bev, *head_args, groups, tokens,
-                       cell_perm, seed=[seed + int(i) for i in indices],
-                       names=others)
+        head_args = tuple(gt[k] for k in CONTROL_FIELDS)
+        evaluate_batch(
+            head_fn,
+            accumulator,
+            bev,
+            *head_args,
+            groups,
+            tokens,
+            cell_perm,
+            seed=[seed + int(i) for i in indices],
+            names=others)
         if not use_cross:
             continue
         cross = dict(cell_perm=cell_perm, names=('cross_scene', ))
@@ -223,18 +263,38 @@ def run_controls(batches: Iterable[tuple], head_fn: HeadFn,
             first = (bev[:1].clone(), [a[:1] for a in head_args],
                      list(groups[:1]), list(tokens[:1]))
             if bev.shape[0] > 1:
-                evaluate_batch(head_fn, accumulator, bev[1:],
-                               *[a[1:] for a in head_args], groups[1:],
-                               tokens[1:], donor_bev=bev[:-1], **cross)
+                evaluate_batch(
+                    head_fn,
+                    accumulator,
+                    bev[1:],
+                    *[a[1:] for a in head_args],
+                    groups[1:],
+                    tokens[1:],
+                    donor_bev=bev[:-1],
+                    **cross)
         else:
-            evaluate_batch(head_fn, accumulator, bev, *head_args, groups,
-                           tokens, donor_bev=torch.cat([prev_bev, bev[:-1]]),
-                           **cross)
+            evaluate_batch(
+                head_fn,
+                accumulator,
+                bev,
+                *head_args,
+                groups,
+                tokens,
+                donor_bev=torch.cat([prev_bev, bev[:-1]]),
+                **cross)
         prev_bev = bev[-1:].clone()
     if first is not None:
         bev0, args0, groups0, tokens0 = first
-        evaluate_batch(head_fn, accumulator, bev0, *args0, groups0, tokens0,
-                       cell_perm, donor_bev=prev_bev, names=('cross_scene', ))
+        evaluate_batch(
+            head_fn,
+            accumulator,
+            bev0,
+            *args0,
+            groups0,
+            tokens0,
+            cell_perm,
+            donor_bev=prev_bev,
+            names=('cross_scene', ))
 
 
 def _fmt(value: float, low: float, high: float, signed: bool = False) -> str:
@@ -244,7 +304,8 @@ def _fmt(value: float, low: float, high: float, signed: bool = False) -> str:
     return f'{value:{sign}.4f} [{low:{sign}.4f}, {high:{sign}.4f}]'
 
 
-def format_table(summary: Dict[str, dict], alpha: float = 0.05,
+def format_table(summary: Dict[str, dict],
+                 alpha: float = 0.05,
                  num_bootstrap: Optional[int] = None,
                  unit: str = 'scene') -> str:
     """The paper's layout: one row per input, risk and unknown BCE with
@@ -253,26 +314,22 @@ def format_table(summary: Dict[str, dict], alpha: float = 0.05,
     first = next(iter(summary.values()))
     conf = int(round(100 * (1 - alpha)))
     boot = f', B = {num_bootstrap}' if num_bootstrap else ''
-    cols = ('Input', 'Risk BCE', 'Delta risk', 'Unknown BCE', 'Delta unknown')
-    widths = (22, 26, 28, 26, 28)
-    lines = [
-        f"Frozen-predictor controls: {first['num_samples']} samples, "
-        f"{first['num_scenes']} bootstrap units ({unit}s), "
-        f"{first['num_valid']} valid entries; "
-        f'[{conf} % {unit}-bootstrap interval{boot}]',
-        ''.join(f'{c:<{w}}' for c, w in zip(cols, widths)),
-        '-' * sum(widths),
-    ]
+    rows = [[
+        'Input', 'Risk BCE', 'Delta risk', 'Unknown BCE', 'Delta unknown'
+    ]]
     for k, (name, row) in enumerate(summary.items()):
         r, u = row['risk'], row['unknown']
-        cells = [
+        rows.append([
             INTERVENTION_LABELS.get(name, name),
             _fmt(r['mean'], r['low'], r['high']),
-            '-' if k == 0 else _fmt(r['delta'], r['delta_low'],
-                                    r['delta_high'], signed=True),
+            '-' if k == 0 else _fmt(
+                r['delta'], r['delta_low'], r['delta_high'], signed=True),
             _fmt(u['mean'], u['low'], u['high']),
-            '-' if k == 0 else _fmt(u['delta'], u['delta_low'],
-                                    u['delta_high'], signed=True),
-        ]
-        lines.append(''.join(f'{c:<{w}}' for c, w in zip(cells, widths)))
-    return '\n'.join(lines)
+            '-' if k == 0 else _fmt(
+                u['delta'], u['delta_low'], u['delta_high'], signed=True),
+        ])
+    title = (f"Frozen-predictor controls: {first['num_samples']} samples, "
+             f"{first['num_scenes']} bootstrap units ({unit}s), "
+             f"{first['num_valid']} valid entries; "
+             f'[{conf} % {unit}-bootstrap interval{boot}]')
+    return '\n'.join([title, AsciiTable(rows).table])

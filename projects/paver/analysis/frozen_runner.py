@@ -1,22 +1,27 @@
 """Run a frozen PAVER model over a dataset split for the analysis tools
-(``tools/analysis/frozen_interventions.py``, ``tools/analysis/evidence_probes.py``).
+(:mod:`.intervention_runner`, :mod:`.probe_runner`).
 
 The model is used only through its public pieces: ``data_preprocessor``,
 ``extract_feat`` (BEV features F (B, C, H, W)) and ``paver_head`` (the
-``PaverHead`` forward).
+``PaverHead`` forward). Targets are batched with
+:func:`projects.paver.structures.paver_targets.stack_targets`.
 """
 import logging
-import os.path as osp
-from typing import Dict, Iterator, List, Optional, Sequence, Tuple
-
 import numpy as np
+import os.path as osp
 import torch
 from mmengine.config import Config
 from mmengine.dataset import pseudo_collate
 from mmengine.logging import MMLogger, print_log
 from torch import Tensor, nn
+from typing import Iterator, List, Optional, Sequence, Tuple
 
-HEAD_KEYS = ('centers', 'states', 'corridor_mask', 'risk', 'unknown', 'valid')
+from ..structures import BEVGrid
+
+__all__ = [
+    'prepare_config', 'config_bev_grid', 'build_frozen_model', 'build_split',
+    'scene_tokens_of', 'iterate_batches', 'forward_bev', 'write_json'
+]
 
 
 def prepare_config(config: str, cfg_options: Optional[dict] = None) -> Config:
@@ -35,9 +40,28 @@ def prepare_config(config: str, cfg_options: Optional[dict] = None) -> Config:
     return cfg
 
 
-def build_frozen_model(cfg: Config, checkpoint: str, device: str = 'cpu',
-                       seed: int = 0,
-                       require_prefixes: Sequence[str] = ()) -> nn.Module:
+def config_bev_grid(cfg: Config) -> BEVGrid:
+    """The config's BEV grid (its top-level ``bev_grid``, stated once in the
+    model base config and read by every step).
+
+    Raises:
+        KeyError: naming the config when it has no ``bev_grid``.
+    """
+    if cfg.get('bev_grid') is None:
+        raise KeyError(f'config {cfg.filename} has no top-level bev_grid '
+                       '(dict(point_cloud_range=[6 values], bev_hw=(H, W)), '
+                       'defined in configs/paver/_base_/models/)')
+    grid = cfg.bev_grid
+    return BEVGrid.build(grid.to_dict() if hasattr(grid, 'to_dict') else grid)
+
+
+def build_frozen_model(
+        cfg: Config,
+        checkpoint: str,
+        device: str = 'cpu',
+        seed: int = 0,
+        require_prefixes: Sequence[str] = (),
+) -> nn.Module:
     """Build ``cfg.model`` in eval mode with gradients off.
 
     Args:
@@ -58,9 +82,8 @@ def build_frozen_model(cfg: Config, checkpoint: str, device: str = 'cpu',
     """
     from mmengine.runner import load_checkpoint
 
-    from ..engine import allow_runner_checkpoints
-
     from mmdet3d.registry import MODELS
+    from ..engine import allow_runner_checkpoints
     torch.manual_seed(seed)
     model = MODELS.build(cfg.model)
     if checkpoint == 'random':
@@ -79,8 +102,12 @@ def build_frozen_model(cfg: Config, checkpoint: str, device: str = 'cpu',
         if not osp.isfile(checkpoint):
             raise FileNotFoundError(f'checkpoint not found: {checkpoint}')
         allow_runner_checkpoints()
-        ckpt = load_checkpoint(model, checkpoint, map_location='cpu',
-                               strict=False, logger='current')
+        ckpt = load_checkpoint(
+            model,
+            checkpoint,
+            map_location='cpu',
+            strict=False,
+            logger='current')
         state = ckpt.get('state_dict', ckpt)
         for prefix in require_prefixes:
             if not any(k.startswith(prefix) for k in state):
@@ -111,17 +138,22 @@ def scene_tokens_of(dataset) -> List[str]:
     return tokens
 
 
-def iterate_batches(dataset, indices: Sequence[int], batch_size: int = 1,
-                    num_workers: int = 0, progress: bool = True
-                    ) -> Iterator[Tuple[List[int], dict]]:
+def iterate_batches(dataset,
+                    indices: Sequence[int],
+                    batch_size: int = 1,
+                    num_workers: int = 0,
+                    progress: bool = True) -> Iterator[Tuple[List[int], dict]]:
     """Yield ``(dataset indices, collated batch)`` in the order of
     ``indices``, with a progress bar."""
     from mmengine.utils import ProgressBar
     from torch.utils.data import DataLoader, Subset
     indices = [int(i) for i in indices]
-    loader = DataLoader(Subset(dataset, indices), batch_size=batch_size,
-                        shuffle=False, num_workers=num_workers,
-                        collate_fn=pseudo_collate)
+    loader = DataLoader(
+        Subset(dataset, indices),
+        batch_size=batch_size,
+        shuffle=False,
+        num_workers=num_workers,
+        collate_fn=pseudo_collate)
     bar = ProgressBar(len(indices)) if progress and indices else None
     start = 0
     for batch in loader:
@@ -146,29 +178,6 @@ def forward_bev(model: nn.Module, batch: dict) -> Tuple[Tensor, list]:
         samples = data['data_samples']
         bev = model.extract_feat(data['inputs'], [s.metainfo for s in samples])
     return bev, samples
-
-
-def stack_gt(samples: Sequence, device: torch.device,
-             keys: Sequence[str] = HEAD_KEYS) -> Dict[str, Tensor]:
-    """Stack ``gt_paver`` fields of a batch to (B, ...) tensors on ``device``.
-
-    Raises:
-        KeyError: naming the sample and the missing field.
-    """
-    out = {}
-    for key in keys:
-        values = []
-        for i, sample in enumerate(samples):
-            gt = sample.get('gt_paver') if hasattr(sample, 'get') else None
-            if gt is None or key not in gt:
-                raise KeyError(f'data sample {i} has no gt_paver.{key} (packed '
-                               'by PaverPack3DInputs after PaverActionTargets)')
-            values.append(torch.as_tensor(gt.get(key)))
-        out[key] = torch.stack(values).to(device)
-    for key in ('valid', 'corridor_mask'):
-        if key in out:
-            out[key] = out[key].bool()
-    return out
 
 
 def write_json(path: str, payload: dict) -> None:

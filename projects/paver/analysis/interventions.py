@@ -1,5 +1,5 @@
 """Frozen-predictor controls: input interventions on the BEV features and on
-the PAVER head's action inputs (SPEC section 8).
+the PAVER head's action inputs (docs/method.md section 9).
 
 Each function changes exactly the thing it names and returns new tensors
 (its inputs are never modified):
@@ -21,11 +21,10 @@ The head inputs are those of ``PaverHead.forward``: ``bev`` (B, C, H, W),
 ego frame (x, y, psi, v), ``corridor_mask`` (B, H, W) bool.
 """
 import heapq
-from typing import Dict, Optional, Sequence, Tuple, Union
-
 import numpy as np
 import torch
 from torch import Tensor
+from typing import Dict, Optional, Sequence, Tuple, Union
 
 INTERVENTIONS = ('correct', 'cross_scene', 'zero_context',
                  'spatial_permutation', 'action_permutation')
@@ -96,10 +95,13 @@ def permute_cells(bev: Tensor, perm: Tensor) -> Tensor:
     return flat[:, :, perm.to(bev.device)].reshape(bs, channels, bev_h, bev_w)
 
 
-def permute_actions(states: Tensor, centers: Tensor, valid: Tensor,
-                    seed: Union[int, Sequence[int]] = 0,
-                    extra: Optional[Dict[str, Tensor]] = None
-                    ) -> Tuple[Tensor, Tensor, Dict[str, Tensor], Tensor]:
+def permute_actions(
+    states: Tensor,
+    centers: Tensor,
+    valid: Tensor,
+    seed: Union[int, Sequence[int]] = 0,
+    extra: Optional[Dict[str, Tensor]] = None
+) -> Tuple[Tensor, Tensor, Dict[str, Tensor], Tensor]:
     """Permute the action entries of each sample among its valid entries.
 
     In sample b, the valid (s, t) entries are shuffled by a random
@@ -154,7 +156,8 @@ def permute_actions(states: Tensor, centers: Tensor, valid: Tensor,
                              f'{tuple(value.shape)} does not start with '
                              f'{tuple(valid.shape)}')
     return (gather(states), gather(centers),
-            {k: gather(v) for k, v in extra.items()}, source)
+            {k: gather(v)
+             for k, v in extra.items()}, source)
 
 
 def cross_scene_order(scene_tokens: Sequence[str],

@@ -15,19 +15,19 @@ macro one-vs-rest ROC-AUC on held-out samples. Train and test are split by
 scene (samples of a scene are near-duplicates), by sample when the split has
 a single scene, and by cell when it has a single sample.
 """
-from typing import Dict, List, Optional, Sequence, Tuple
-
 import numpy as np
 from scipy import ndimage
+from terminaltables import AsciiTable
+from typing import Dict, List, Optional, Sequence, Tuple
 
-from ..ops.evidence_map import FREE, OCCUPIED, UNKNOWN
-from .stats import macro_ovr_auroc
+from ..evaluation.stats import macro_ovr_auroc
+from ..structures import EVIDENCE_NAMES, FREE, OCCUPIED, UNKNOWN
 
 REGIONS = ('corridor', 'ring', 'off')
-REGION_LABELS = dict(corridor='Action corridor', ring='Adjacent ring',
-                     off='Off-corridor')
+REGION_LABELS = dict(
+    corridor='Action corridor', ring='Adjacent ring', off='Off-corridor')
 CLASSES = (UNKNOWN, FREE, OCCUPIED)
-CLASS_NAMES = {UNKNOWN: 'unknown', FREE: 'free', OCCUPIED: 'occupied'}
+CLASS_NAMES = {code: EVIDENCE_NAMES[code] for code in CLASSES}
 
 
 def region_masks(corridor_mask: np.ndarray,
@@ -85,8 +85,12 @@ class ProbeDataset:
         self.regions = tuple(regions)
         self._x: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
         self._y: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
-        self._sample: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
-        self._scene: Dict[str, List[np.ndarray]] = {r: [] for r in self.regions}
+        self._sample: Dict[str,
+                           List[np.ndarray]] = {r: []
+                                                for r in self.regions}
+        self._scene: Dict[str,
+                          List[np.ndarray]] = {r: []
+                                               for r in self.regions}
 
     def add(self, features: np.ndarray, evidence_map: np.ndarray,
             cells: Dict[str, np.ndarray], sample_id: int, scene: str) -> None:
@@ -126,7 +130,8 @@ class ProbeDataset:
                 np.concatenate(self._scene[region]))
 
 
-def split_train_test(samples: np.ndarray, scenes: np.ndarray,
+def split_train_test(samples: np.ndarray,
+                     scenes: np.ndarray,
                      test_fraction: float = 0.3,
                      seed: int = 0) -> Tuple[np.ndarray, str]:
     """Boolean test mask over cells, holding out whole scenes if possible.
@@ -142,7 +147,8 @@ def split_train_test(samples: np.ndarray, scenes: np.ndarray,
         tuple: (test mask bool (N,), unit name 'scene' | 'sample' | 'cell').
     """
     if not 0 < test_fraction < 1:
-        raise ValueError(f'test_fraction must be in (0, 1), got {test_fraction}')
+        raise ValueError(
+            f'test_fraction must be in (0, 1), got {test_fraction}')
     rng = np.random.default_rng(seed)
     for unit, keys in (('scene', scenes), ('sample', samples)):
         uniq = np.unique(keys)
@@ -157,8 +163,12 @@ def split_train_test(samples: np.ndarray, scenes: np.ndarray,
     return test, 'cell'
 
 
-def fit_probe(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray,
-              y_test: np.ndarray, c_reg: float = 1.0, max_iter: int = 500,
+def fit_probe(x_train: np.ndarray,
+              y_train: np.ndarray,
+              x_test: np.ndarray,
+              y_test: np.ndarray,
+              c_reg: float = 1.0,
+              max_iter: int = 500,
               seed: int = 0) -> dict:
     """Fit a linear probe and score it on held-out cells.
 
@@ -179,8 +189,12 @@ def fit_probe(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray,
     from sklearn.preprocessing import StandardScaler
 
     nan = float('nan')
-    out = dict(macro_auroc=nan, per_class={c: nan for c in CLASSES},
-               num_train=int(y_train.size), num_test=int(y_test.size))
+    out = dict(
+        macro_auroc=nan,
+        per_class={c: nan
+                   for c in CLASSES},
+        num_train=int(y_train.size),
+        num_test=int(y_test.size))
     train_classes = np.unique(y_train)
     if train_classes.size < 2 or y_test.size == 0:
         return out
@@ -195,8 +209,10 @@ def fit_probe(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray,
     return out
 
 
-def probe_regions(data: ProbeDataset, test_fraction: float = 0.3,
-                  seed: int = 0, c_reg: float = 1.0,
+def probe_regions(data: ProbeDataset,
+                  test_fraction: float = 0.3,
+                  seed: int = 0,
+                  c_reg: float = 1.0,
                   max_iter: int = 500) -> Dict[str, dict]:
     """:func:`fit_probe` for every region of ``data`` (one probe per region).
 
@@ -208,8 +224,14 @@ def probe_regions(data: ProbeDataset, test_fraction: float = 0.3,
     for region in data.regions:
         x, y, samples, scenes = data.arrays(region)
         test, unit = split_train_test(samples, scenes, test_fraction, seed)
-        res = fit_probe(x[~test], y[~test], x[test], y[test], c_reg=c_reg,
-                        max_iter=max_iter, seed=seed)
+        res = fit_probe(
+            x[~test],
+            y[~test],
+            x[test],
+            y[test],
+            c_reg=c_reg,
+            max_iter=max_iter,
+            seed=seed)
         res['split'] = unit
         res['class_counts'] = {c: int((y == c).sum()) for c in CLASSES}
         results[region] = res
@@ -225,14 +247,32 @@ def format_probe_table(results: Dict[str, Dict[str, dict]],
     title = 'Frozen linear probes of Unknown / Free / Occupied (macro ROC-AUC)'
     if ring_radius is not None:
         title += f', ring radius {ring_radius:g} cells'
-    header = f"{'Region':<18}" + ''.join(f'{n[:20]:>22}' for n in names) + \
-        f"{'cells U/F/O':>22}{'split':>8}"
-    lines = [title, header, '-' * len(header)]
+    rows = [['Region'] + [n[:20] for n in names] + ['cells U/F/O', 'split']]
     for region, res in first.items():
         counts = res['class_counts']
-        aucs = ''.join(f"{results[n][region]['macro_auroc']:>22.4f}"
-                       for n in names)
-        count_str = '/'.join(str(counts[c]) for c in CLASSES)
-        lines.append(f'{REGION_LABELS.get(region, region):<18}{aucs}'
-                     f'{count_str:>22}{res["split"]:>8}')
-    return '\n'.join(lines)
+        rows.append(
+            [REGION_LABELS.get(region, region)] +
+            [f"{results[n][region]['macro_auroc']:.4f}" for n in names] +
+            ['/'.join(str(counts[c]) for c in CLASSES), res['split']])
+    table = AsciiTable(rows)
+    for col in range(1, len(rows[0])):
+        table.justify_columns[col] = 'right'
+    return '\n'.join([title, table.table])
+
+
+def format_per_class_table(results: Dict[str, Dict[str, dict]]) -> str:
+    """Per-class one-vs-rest ROC-AUC of every model and region, with the
+    train / test cell counts (``results`` as in
+    :func:`format_probe_table`)."""
+    rows = [['Model', 'Region'] + [CLASS_NAMES[c] for c in CLASSES] +
+            ['train cells', 'test cells']]
+    for name, regions in results.items():
+        for region, res in regions.items():
+            rows.append([name, region] +
+                        [f"{res['per_class'][c]:.4f}" for c in CLASSES] +
+                        [str(res['num_train']),
+                         str(res['num_test'])])
+    table = AsciiTable(rows)
+    for col in range(2, len(rows[0])):
+        table.justify_columns[col] = 'right'
+    return '\n'.join(['per-class ROC-AUC', table.table])

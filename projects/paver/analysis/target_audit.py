@@ -1,33 +1,27 @@
 """Statistics of PAVER's sparse action targets over a dataset split.
 
-Used by ``tools/analysis/audit_targets.py`` (run before pretraining) and by
-its test, which checks the numbers against counts taken directly from the
-targets. Only numpy here; matplotlib is imported when a picture is drawn.
+Used by :mod:`.audit_runner` (``tools/analysis/audit_targets.py``, run
+before pretraining), by ``tools/visualize_targets.py`` (its per-sample
+figures) and by their tests, which check the numbers against counts taken
+directly from the targets. numpy only; the figures are drawn by
+:mod:`projects.paver.visualization.audit_figures`.
 
-Frames (SPEC section 1): the BEV grid is in the LiDAR frame (+x right, +y
-forward), arrays ``(H, W)`` with rows indexing y and columns x; the forward
-share is measured in the ego frame (+x forward) through ``lidar2ego``.
+Frames (docs/method.md section 1): the BEV grid is in the LiDAR frame (+x
+right, +y forward), arrays ``(H, W)`` with rows indexing y and columns x; the
+forward share is measured in the ego frame (+x forward) through
+``lidar2ego``.
 """
-import os.path as osp
-from collections import Counter
-from typing import Dict, List, Optional, Sequence, Tuple
-
 import numpy as np
+from collections import Counter
+from terminaltables import AsciiTable
+from typing import Dict, List, Optional
+
+from ..structures import EVIDENCE_NAMES, NOMINAL_LIDAR2EGO, BEVGrid
+from ..structures.bev_grid import GridLike
 
 __all__ = [
-    'NOMINAL_LIDAR2EGO', 'histogram_edges', 'bev_cell_centers',
-    'forward_cell_mask', 'sample_target_stats', 'TargetAudit'
+    'histogram_edges', 'sample_target_stats', 'target_shares', 'TargetAudit'
 ]
-
-#: nuScenes LiDAR -> ego rotation (about -90 deg yaw: ego +x forward is LiDAR
-#: +y). Used when a sample carries no ``lidar2ego``; the real one also holds
-#: the 0.94 m lever arm, which moves the forward border by one or two rows.
-NOMINAL_LIDAR2EGO = np.array([[0., 1., 0., 0.], [-1., 0., 0., 0.],
-                              [0., 0., 1., 0.], [0., 0., 0., 1.]])
-
-#: Evidence map codes (projects/paver/ops/evidence_map.py), repeated here so
-#: that this module needs no numba.
-_EVIDENCE_NAMES = ((0, 'unknown'), (1, 'free'), (2, 'occupied'))
 
 
 def histogram_edges(num_bins: int = 11) -> np.ndarray:
@@ -52,54 +46,6 @@ def histogram_edges(num_bins: int = 11) -> np.ndarray:
     return (np.arange(n + 1, dtype=np.float64) - 0.5) / (n - 1)
 
 
-def bev_cell_centers(point_cloud_range: Sequence[float],
-                     bev_hw: Sequence[int]) -> Tuple[np.ndarray, np.ndarray]:
-    """Metric centres of the BEV cells.
-
-    Args:
-        point_cloud_range (Sequence[float]): ``(x_min, y_min, z_min, x_max,
-            y_max, z_max)``, LiDAR frame, metres.
-        bev_hw (Sequence[int]): Grid ``(H, W)``.
-
-    Returns:
-        tuple[np.ndarray, np.ndarray]: ``x`` (H, W) and ``y`` (H, W) float64,
-        LiDAR frame, metres: ``x = x_min + (col + 0.5) dx``, ``y = y_min +
-        (row + 0.5) dy``.
-    """
-    if len(point_cloud_range) != 6:
-        raise ValueError('point_cloud_range must have 6 values (x_min, y_min, '
-                         f'z_min, x_max, y_max, z_max), got {point_cloud_range!r}')
-    x_min, y_min, _, x_max, y_max, _ = (float(v) for v in point_cloud_range)
-    h, w = (int(v) for v in bev_hw)
-    xs = x_min + (np.arange(w) + 0.5) * (x_max - x_min) / w
-    ys = y_min + (np.arange(h) + 0.5) * (y_max - y_min) / h
-    return np.meshgrid(xs, ys, indexing='xy')
-
-
-def forward_cell_mask(point_cloud_range: Sequence[float],
-                      bev_hw: Sequence[int],
-                      lidar2ego: Optional[np.ndarray] = None) -> np.ndarray:
-    """Cells whose centre lies ahead of the ego origin (ego-frame x > 0).
-
-    Args:
-        point_cloud_range (Sequence[float]): BEV range, LiDAR frame, metres.
-        bev_hw (Sequence[int]): Grid ``(H, W)``.
-        lidar2ego (np.ndarray, optional): (4, 4) LiDAR -> ego transform;
-            :data:`NOMINAL_LIDAR2EGO` when None. Cell centres are taken at
-            LiDAR z = 0 (the height does not change ego x for a level mount).
-
-    Returns:
-        np.ndarray: bool (H, W).
-    """
-    mat = NOMINAL_LIDAR2EGO if lidar2ego is None else np.asarray(
-        lidar2ego, dtype=np.float64)
-    if mat.shape != (4, 4):
-        raise ValueError(f'lidar2ego must have shape (4, 4), got {mat.shape}')
-    x, y = bev_cell_centers(point_cloud_range, bev_hw)
-    ego_x = mat[0, 0] * x + mat[0, 1] * y + mat[0, 3]
-    return ego_x > 0
-
-
 def _array(results: dict, key: str) -> np.ndarray:
     if key not in results:
         raise KeyError(f'target audit: results dict has no key {key!r} (found '
@@ -112,7 +58,7 @@ def _array(results: dict, key: str) -> np.ndarray:
 
 
 def sample_target_stats(results: dict,
-                        point_cloud_range: Sequence[float],
+                        bev_grid: GridLike,
                         hist_edges: Optional[np.ndarray] = None) -> dict:
     """Target statistics of one sample after the pipeline.
 
@@ -120,9 +66,11 @@ def sample_target_stats(results: dict,
         results (dict): Pipeline output with ``corridor_mask`` (H, W) bool,
             ``risk_target`` / ``unknown_target`` (S, T) float in [0, 1],
             ``target_valid`` (S, T) bool; optional ``evidence_map`` (H, W)
-            uint8, ``lidar2ego`` (4, 4), ``ego_speed`` (m/s),
-            ``speed_source`` (str).
-        point_cloud_range (Sequence[float]): BEV range, LiDAR frame, metres.
+            uint8, ``lidar2ego`` (4, 4) (the nominal nuScenes mount
+            :data:`~projects.paver.structures.NOMINAL_LIDAR2EGO` when
+            absent), ``ego_speed`` (m/s), ``speed_source`` (str).
+        bev_grid (BEVGrid | dict): The grid of the corridor and evidence
+            maps.
         hist_edges (np.ndarray, optional): Histogram edges; default
             :func:`histogram_edges` ``(11)``.
 
@@ -135,14 +83,22 @@ def sample_target_stats(results: dict,
         (empty without an evidence map), ``ego_speed`` (float or None),
         ``speed_source`` (str, ``'missing'`` when absent), ``corridor_mask``
         (H, W) bool.
+
+    Raises:
+        KeyError: naming a missing key.
+        ValueError: for a corridor that is not on ``bev_grid``, target
+            shapes that differ, or a non-finite valid target.
     """
+    grid = BEVGrid.build(bev_grid)
     edges = histogram_edges() if hist_edges is None else np.asarray(hist_edges)
     corridor = _array(results, 'corridor_mask').astype(bool)
     risk = _array(results, 'risk_target').astype(np.float64)
     unknown = _array(results, 'unknown_target').astype(np.float64)
     valid = _array(results, 'target_valid').astype(bool)
-    if corridor.ndim != 2:
-        raise ValueError(f'corridor_mask must have shape (H, W), got {corridor.shape}')
+    if corridor.shape != grid.bev_hw:
+        raise ValueError(f'target audit: corridor_mask has shape '
+                         f'{corridor.shape}, the BEV grid is {grid.bev_hw} '
+                         f'(sample {results.get("token", "?")})')
     if not risk.shape == unknown.shape == valid.shape:
         raise ValueError('risk_target, unknown_target and target_valid must '
                          f'share one shape (S, T), got {risk.shape}, '
@@ -151,14 +107,16 @@ def sample_target_stats(results: dict,
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(u))):
         raise ValueError('target audit: non-finite risk/unknown target in a '
                          f'valid entry (sample {results.get("token", "?")})')
-    forward = forward_cell_mask(point_cloud_range, corridor.shape,
-                                results.get('lidar2ego'))
+    lidar2ego = results.get('lidar2ego')
+    forward = grid.forward_mask(
+        NOMINAL_LIDAR2EGO if lidar2ego is None else lidar2ego)
     evidence_cells: Dict[str, int] = {}
     if 'evidence_map' in results:
         evidence = _array(results, 'evidence_map')
+        # EVIDENCE_NAMES is indexed by the evidence code.
         evidence_cells = {
             name: int(np.count_nonzero(evidence == code))
-            for code, name in _EVIDENCE_NAMES
+            for code, name in enumerate(EVIDENCE_NAMES)
         }
     speed = results.get('ego_speed')
     return dict(
@@ -179,6 +137,29 @@ def sample_target_stats(results: dict,
         corridor_mask=corridor)
 
 
+def target_shares(results: dict, bev_grid: GridLike) -> Dict[str, float]:
+    """The figures of one sample that ``tools/visualize_targets.py`` prints.
+
+    Args:
+        results (dict): See :func:`sample_target_stats`.
+        bev_grid (BEVGrid | dict): The grid of the corridor.
+
+    Returns:
+        dict: ``coverage`` (corridor cells / all cells), ``forward``
+        (corridor cells with ego x > 0 / corridor cells), ``valid`` (valid
+        entries / entries), ``risk`` and ``unknown`` (mean target over the
+        valid entries), each a fraction; 0 where nothing is counted.
+    """
+    st = sample_target_stats(results, bev_grid)
+    valid = max(st['num_valid'], 1)
+    return dict(
+        coverage=st['corridor_cells'] / st['num_cells'],
+        forward=st['forward_cells'] / max(st['corridor_cells'], 1),
+        valid=st['num_valid'] / st['num_entries'],
+        risk=st['risk_sum'] / valid,
+        unknown=st['unknown_sum'] / valid)
+
+
 def _pct(num: float, den: float) -> float:
     return 100.0 * num / den if den else float('nan')
 
@@ -187,20 +168,20 @@ class TargetAudit:
     """Accumulates :func:`sample_target_stats` over a split.
 
     Args:
-        point_cloud_range (Sequence[float]): BEV range, LiDAR frame, metres.
+        bev_grid (BEVGrid | dict): The grid of the corridor and evidence
+            maps (the config's ``bev_grid``).
         num_bins (int): Histogram bins on [0, 1] (see :func:`histogram_edges`).
     """
 
-    def __init__(self,
-                 point_cloud_range: Sequence[float] = (-15., -30., -2., 15.,
-                                                       30., 2.),
-                 num_bins: int = 11) -> None:
-        self.point_cloud_range = tuple(float(v) for v in point_cloud_range)
+    def __init__(self, bev_grid: GridLike, num_bins: int = 11) -> None:
+        self.bev_grid = BEVGrid.build(bev_grid)
         self.edges = histogram_edges(num_bins)
         self.samples: List[dict] = []
         self.coverage_sum: Optional[np.ndarray] = None  # (H, W) int64
 
-    def add(self, results: dict, time_s: Optional[float] = None,
+    def add(self,
+            results: dict,
+            time_s: Optional[float] = None,
             step_times: Optional[Dict[str, float]] = None) -> dict:
         """Add one pipeline output.
 
@@ -212,22 +193,20 @@ class TargetAudit:
         Returns:
             dict: The sample's statistics (without its corridor mask).
         """
-        stats = sample_target_stats(results, self.point_cloud_range, self.edges)
-        mask = stats.pop('corridor_mask')
+        stats = sample_target_stats(results, self.bev_grid, self.edges)
+        mask = stats.pop('corridor_mask')  # on the grid: checked above
         if self.coverage_sum is None:
             self.coverage_sum = np.zeros(mask.shape, dtype=np.int64)
-        elif self.coverage_sum.shape != mask.shape:
-            raise ValueError('corridor_mask shape changed within the split: '
-                             f'{self.coverage_sum.shape} then {mask.shape} '
-                             f'(sample {results.get("token", "?")})')
         self.coverage_sum += mask
-        stats.update(token=str(results.get('token', len(self.samples))),
-                     time_s=time_s, step_times=dict(step_times or {}))
+        stats.update(
+            token=str(results.get('token', len(self.samples))),
+            time_s=time_s,
+            step_times=dict(step_times or {}))
         self.samples.append(stats)
         return stats
 
     def coverage_map(self) -> np.ndarray:
-        """Fraction of samples whose corridor holds each cell, (H, W) float64."""
+        """Share of samples whose corridor holds each cell, (H, W) float64."""
         if self.coverage_sum is None:
             raise ValueError('target audit is empty: no sample was added')
         return self.coverage_sum / len(self.samples)
@@ -256,7 +235,8 @@ class TargetAudit:
         def tot(key: str) -> int:
             return int(sum(x[key] for x in s))
 
-        cells, corridor, valid = tot('num_cells'), tot('corridor_cells'), tot('num_valid')
+        cells, corridor, valid = tot('num_cells'), tot('corridor_cells'), tot(
+            'num_valid')
         per_cov = [_pct(x['corridor_cells'], x['num_cells']) for x in s]
         evidence_tot: Counter = Counter()
         evidence_cells = 0
@@ -276,7 +256,7 @@ class TargetAudit:
         centers = 0.5 * (self.edges[:-1] + self.edges[1:])
         return dict(
             num_samples=len(s),
-            bev_hw=list(self.coverage_sum.shape),
+            bev_hw=list(self.bev_grid.bev_hw),
             coverage_pct=_pct(corridor, cells),
             coverage_pct_min=float(min(per_cov)),
             coverage_pct_max=float(max(per_cov)),
@@ -286,24 +266,33 @@ class TargetAudit:
             invalid_pct=_pct(tot('num_entries') - valid, tot('num_entries')),
             risk_pos_pct=_pct(tot('risk_pos'), valid),
             unknown_pos_pct=_pct(tot('unknown_pos'), valid),
-            risk_mean=(sum(x['risk_sum'] for x in s) / valid
-                       if valid else float('nan')),
-            unknown_mean=(sum(x['unknown_sum'] for x in s) / valid
-                          if valid else float('nan')),
+            risk_mean=(sum(x['risk_sum']
+                           for x in s) / valid if valid else float('nan')),
+            unknown_mean=(sum(x['unknown_sum']
+                              for x in s) / valid if valid else float('nan')),
             hist_centers=[round(float(c), 6) for c in centers],
             risk_hist=[int(v) for v in np.sum([x['risk_hist'] for x in s], 0)],
-            unknown_hist=[int(v) for v in np.sum([x['unknown_hist'] for x in s], 0)],
-            evidence_pct={k: _pct(v, evidence_cells)
-                          for k, v in sorted(evidence_tot.items())},
-            speed_sources=dict(sorted(Counter(x['speed_source'] for x in s).items())),
+            unknown_hist=[
+                int(v) for v in np.sum([x['unknown_hist'] for x in s], 0)
+            ],
+            evidence_pct={
+                k: _pct(v, evidence_cells)
+                for k, v in sorted(evidence_tot.items())
+            },
+            speed_sources=dict(
+                sorted(Counter(x['speed_source'] for x in s).items())),
             speed_mean=float(np.mean(speeds)) if speeds else float('nan'),
             speed_min=float(np.min(speeds)) if speeds else float('nan'),
             speed_max=float(np.max(speeds)) if speeds else float('nan'),
             time_ms_first=float(times[0] * 1e3) if times else float('nan'),
-            time_ms_median=float(np.median(warm) * 1e3) if warm else float('nan'),
-            time_ms_p90=float(np.percentile(warm, 90) * 1e3) if warm else float('nan'),
-            step_ms_median={k: float(np.median(v[1:] if len(v) > 1 else v) * 1e3)
-                            for k, v in steps.items()})
+            time_ms_median=float(np.median(warm) *
+                                 1e3) if warm else float('nan'),
+            time_ms_p90=float(np.percentile(warm, 90) *
+                              1e3) if warm else float('nan'),
+            step_ms_median={
+                k: float(np.median(v[1:] if len(v) > 1 else v) * 1e3)
+                for k, v in steps.items()
+            })
 
     def format_table(self, title: str = 'PAVER target audit') -> str:
         """The summary as a plain-text table (what the tool prints)."""
@@ -326,84 +315,28 @@ class TargetAudit:
              f"{m['unknown_pos_pct']:.2f}; {m['unknown_mean']:.4f}"),
         ]
         if ev:
-            rows.append(('evidence unknown / free / occupied, % of cells',
-                         ' / '.join(f"{ev.get(k, 0.0):.2f}"
-                                    for k in ('unknown', 'free', 'occupied'))))
+            rows.append(
+                ('evidence unknown / free / occupied, % of cells',
+                 ' / '.join(f"{ev.get(k, 0.0):.2f}" for k in EVIDENCE_NAMES)))
         rows += [
             ('speed source (samples)',
              ', '.join(f'{k}: {v}' for k, v in m['speed_sources'].items())),
             ('ego speed, m/s mean (min - max)',
-             f"{m['speed_mean']:.2f} ({m['speed_min']:.2f} - {m['speed_max']:.2f})"),
+             f"{m['speed_mean']:.2f} ({m['speed_min']:.2f} - "
+             f"{m['speed_max']:.2f})"),
             ('time per sample, ms median; p90 (first sample)',
              f"{m['time_ms_median']:.1f}; {m['time_ms_p90']:.1f} "
              f"({m['time_ms_first']:.1f})"),
         ]
         rows += [(f'  step {k}, ms median', f'{v:.2f}')
                  for k, v in m['step_ms_median'].items()]
-        lines = [title] + _table(('quantity', 'value'), rows)
         hist_rows = [(f'{c:.2f}', str(r), str(u)) for c, r, u in zip(
             m['hist_centers'], m['risk_hist'], m['unknown_hist'])]
-        lines += ['', 'target histograms (valid entries, bins centred on the value)']
-        lines += _table(('bin', 'risk', 'unknown'), hist_rows)
-        return '\n'.join(lines)
-
-    def save_figures(self, out_dir: str) -> Tuple[str, str]:
-        """Write ``target_histograms.png`` and ``coverage_heatmap.png``.
-
-        Args:
-            out_dir (str): Existing output folder.
-
-        Returns:
-            tuple[str, str]: The two PNG paths.
-        """
-        import matplotlib
-        matplotlib.use('Agg')  # headless workers and CI
-        import matplotlib.pyplot as plt
-
-        m = self.summary()
-        width = 0.8 / (len(m['hist_centers']) - 1)
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), dpi=100)
-        for ax, key, colour in ((axes[0], 'risk', 'tab:red'),
-                                (axes[1], 'unknown', 'tab:gray')):
-            counts = np.asarray(m[f'{key}_hist'], dtype=np.float64)
-            ax.bar(m['hist_centers'], counts, width=width, color=colour)
-            ax.set_yscale('log' if counts.max() > 100 * max(counts.min(), 1) else 'linear')
-            ax.set_xlabel(f'{key} target')
-            ax.set_ylabel('valid entries')
-            ax.set_title(f"{key}: {m[f'{key}_pos_pct']:.1f} % of "
-                         f"{m['num_valid']} valid entries > 0")
-        fig.suptitle(f"{m['num_samples']} samples, invalid entries "
-                     f"{m['invalid_pct']:.2f} %")
-        fig.tight_layout()
-        hist_path = osp.join(out_dir, 'target_histograms.png')
-        fig.savefig(hist_path)
-        plt.close(fig)
-
-        x_min, y_min, _, x_max, y_max, _ = self.point_cloud_range
-        fig, ax = plt.subplots(figsize=(4.2, 6.4), dpi=100)
-        # Rows are y (row 0 behind the car): origin='lower' puts forward up.
-        image = ax.imshow(self.coverage_map(), origin='lower', cmap='magma',
-                          vmin=0.0, vmax=1.0, interpolation='nearest',
-                          extent=(x_min, x_max, y_min, y_max))
-        ax.plot([0.0], [0.0], marker='^', color='cyan', markersize=6)
-        ax.set_xlabel('x, LiDAR frame (m, right)')
-        ax.set_ylabel('y, LiDAR frame (m, forward)')
-        ax.set_title(f"corridor coverage {m['coverage_pct']:.2f} % of cells,\n"
-                     f"forward share {m['forward_share_pct']:.1f} %", fontsize=9)
-        fig.colorbar(image, ax=ax, label='share of samples')
-        fig.tight_layout()
-        heat_path = osp.join(out_dir, 'coverage_heatmap.png')
-        fig.savefig(heat_path)
-        plt.close(fig)
-        return hist_path, heat_path
-
-
-def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> List[str]:
-    widths = [max(len(str(r[i])) for r in list(rows) + [header])
-              for i in range(len(header))]
-    rule = '+' + '+'.join('-' * (w + 2) for w in widths) + '+'
-
-    def fmt(row: Sequence[str]) -> str:
-        return '| ' + ' | '.join(str(c).ljust(w) for c, w in zip(row, widths)) + ' |'
-
-    return [rule, fmt(header), rule] + [fmt(r) for r in rows] + [rule]
+        return '\n'.join([
+            title,
+            AsciiTable([['quantity', 'value']] + [list(r)
+                                                  for r in rows]).table, '',
+            'target histograms (valid entries, bins centred on the value)',
+            AsciiTable([['bin', 'risk', 'unknown']] +
+                       [list(r) for r in hist_rows]).table
+        ])

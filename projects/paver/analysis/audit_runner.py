@@ -1,0 +1,187 @@
+"""Run a config's target pipeline sample by sample and audit the targets
+(the library side of ``tools/analysis/audit_targets.py``).
+
+Image loading, photometric / geometric image steps and the packer are
+dropped by default: the target steps never read pixels, and the audit needs
+the unpacked result keys (``corridor_mask``, ``risk_target``, ...).
+"""
+import json
+import numpy as np
+import os
+import os.path as osp
+import random
+import time
+from mmengine.config import Config, ConfigDict
+from typing import Iterable, List, Optional, Sequence, Tuple
+
+from .frozen_runner import config_bev_grid
+from .target_audit import TargetAudit
+
+__all__ = [
+    'DEFAULT_SKIP_PATTERNS', 'SPLIT_LOADERS', 'split_dataset_cfg',
+    'select_steps', 'run_audit', 'report_audit'
+]
+
+#: Substrings of pipeline step types dropped by default: image loading,
+#: photometric / geometric image steps and the packer.
+DEFAULT_SKIP_PATTERNS = ('Image', 'Img', 'ScalePad', 'Pack')
+
+SPLIT_LOADERS = dict(
+    train='train_dataloader', val='val_dataloader', test='test_dataloader')
+
+
+def _type_name(step) -> str:
+    kind = step.get('type') if isinstance(step, dict) else type(step)
+    return kind if isinstance(kind, str) else getattr(kind, '__name__',
+                                                      str(kind))
+
+
+def split_dataset_cfg(cfg: Config, split: str) -> ConfigDict:
+    """The dataset config of a split, unwrapped from dataset wrappers.
+
+    Args:
+        cfg (Config): Full config.
+        split (str): ``'train'``, ``'val'`` or ``'test'``.
+
+    Returns:
+        ConfigDict: A copy of the innermost dataset config (the one holding
+        ``pipeline``).
+    """
+    if split not in SPLIT_LOADERS:
+        raise ValueError(f'split must be one of {sorted(SPLIT_LOADERS)}, '
+                         f'got {split!r}')
+    loader = cfg.get(SPLIT_LOADERS[split])
+    if not loader or 'dataset' not in loader:
+        raise KeyError(f'config {cfg.filename} has no '
+                       f'{SPLIT_LOADERS[split]}.dataset')
+    dataset = loader['dataset']
+    # CBGSDataset / RepeatDataset / ClassBalancedDataset wrap the real one.
+    while 'pipeline' not in dataset and 'dataset' in dataset:
+        dataset = dataset['dataset']
+    if 'pipeline' not in dataset:
+        raise KeyError(f'{SPLIT_LOADERS[split]}.dataset of {cfg.filename} '
+                       'has no pipeline')
+    return ConfigDict(
+        dataset.to_dict() if hasattr(dataset, 'to_dict') else dataset)
+
+
+def select_steps(
+    pipeline: Sequence,
+    skip_patterns: Iterable[str] = DEFAULT_SKIP_PATTERNS
+) -> Tuple[List, List[str]]:
+    """Split a pipeline into kept steps and the names of dropped ones.
+
+    Args:
+        pipeline (Sequence): Transform configs (dicts) or transform objects.
+        skip_patterns (Iterable[str]): A step is dropped when its type name
+            contains one of these substrings.
+
+    Returns:
+        tuple[list, list[str]]: Kept steps (as given) and dropped type names.
+    """
+    patterns = tuple(skip_patterns)
+    kept, dropped = [], []
+    for step in pipeline:
+        name = _type_name(step)
+        if any(p in name for p in patterns):
+            dropped.append(name)
+        else:
+            kept.append(step)
+    return kept, dropped
+
+
+def run_audit(cfg: Config,
+              split: str = 'train',
+              max_samples: Optional[int] = None,
+              skip_patterns: Iterable[str] = DEFAULT_SKIP_PATTERNS,
+              seed: int = 0,
+              log_every: int = 0) -> Tuple[TargetAudit, List[str]]:
+    """Run the split's target pipeline and accumulate the audit.
+
+    Args:
+        cfg (Config): Full config with a top-level ``bev_grid`` (its
+            ``custom_imports`` already imported, as :meth:`Config.fromfile`
+            does).
+        split (str): ``'train'``, ``'val'`` or ``'test'``.
+        max_samples (int, optional): Audit only the first N samples.
+        skip_patterns (Iterable[str]): See :func:`select_steps`; empty keeps
+            every step (the packer then removes the keys the audit reads).
+        seed (int): Seeds Python's and numpy's global generators, so random
+            steps (action perturbation in training) repeat.
+        log_every (int): Print progress every N samples (0: never).
+
+    Returns:
+        tuple[TargetAudit, list[str]]: The audit and the dropped step types.
+    """
+    from mmengine.registry import init_default_scope
+
+    from mmdet3d.registry import DATASETS, TRANSFORMS
+
+    init_default_scope(cfg.get('default_scope', 'mmdet3d'))
+    grid = config_bev_grid(cfg)
+    dataset_cfg = split_dataset_cfg(cfg, split)
+    steps, dropped = select_steps(dataset_cfg.pop('pipeline'), skip_patterns)
+    dataset_cfg['pipeline'] = []
+    dataset = DATASETS.build(dataset_cfg)
+    transforms = [s if callable(s) else TRANSFORMS.build(s) for s in steps]
+    names = [type(t).__name__ for t in transforms]
+    audit = TargetAudit(grid)
+    random.seed(seed)
+    np.random.seed(seed)
+    num = len(dataset) if max_samples is None else min(
+        len(dataset), int(max_samples))
+    if num == 0:
+        raise ValueError(f'{split} split of {cfg.filename} has no sample to '
+                         'audit')
+    for idx in range(num):
+        step_times = {}
+        start = time.perf_counter()
+        results = dataset.get_data_info(idx)
+        step_times['get_data_info'] = time.perf_counter() - start
+        for name, transform in zip(names, transforms):
+            t0 = time.perf_counter()
+            results = transform(results)
+            step_times[name] = (
+                step_times.get(name, 0.0) + time.perf_counter() - t0)
+            if results is None:
+                raise RuntimeError(f'pipeline step {name} dropped sample '
+                                   f'{idx} (returned None); the audit needs '
+                                   'every sample')
+        audit.add(
+            results, time_s=time.perf_counter() - start, step_times=step_times)
+        if log_every and (idx + 1) % log_every == 0:
+            print(f'[{idx + 1}/{num}] samples audited', flush=True)
+    return audit, dropped
+
+
+def report_audit(audit: TargetAudit, dropped: Sequence[str], out_dir: str,
+                 config: str, split: str) -> dict:
+    """Print the audit table and write its figures and JSON summary.
+
+    Args:
+        audit (TargetAudit): A non-empty audit.
+        dropped (Sequence[str]): Pipeline step types left out (named in the
+            title and the JSON).
+        out_dir (str): Output folder (created): ``target_histograms.png``,
+            ``coverage_heatmap.png``, ``audit_summary.json``.
+        config (str): Config path, for the title and the JSON.
+        split (str): Split name, for the title and the JSON.
+
+    Returns:
+        dict: :meth:`TargetAudit.summary` plus ``config``, ``split`` and
+        ``dropped_steps``.
+    """
+    from ..visualization.audit_figures import save_audit_figures
+
+    os.makedirs(out_dir, exist_ok=True)
+    title = (f'PAVER target audit: {osp.basename(config)}, split {split}, '
+             f'steps dropped: {", ".join(dropped) or "none"}')
+    print(audit.format_table(title))
+    hist_path, heat_path = save_audit_figures(audit, out_dir)
+    summary = audit.summary()
+    summary.update(config=config, split=split, dropped_steps=list(dropped))
+    json_path = osp.join(out_dir, 'audit_summary.json')
+    with open(json_path, 'w') as f:
+        json.dump(summary, f, indent=1)
+    print(f'wrote {hist_path}\nwrote {heat_path}\nwrote {json_path}')
+    return summary
