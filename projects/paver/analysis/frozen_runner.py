@@ -83,7 +83,7 @@ def build_frozen_model(
     from mmengine.runner import load_checkpoint
 
     from mmdet3d.registry import MODELS
-    from ..engine import allow_runner_checkpoints
+    from ..transfer.checkpoint_io import allow_runner_checkpoints
     torch.manual_seed(seed)
     model = MODELS.build(cfg.model)
     if checkpoint == 'random':
