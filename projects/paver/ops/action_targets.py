@@ -47,14 +47,8 @@ def query_cells(query_points: np.ndarray,
         tuple: ``rows`` (...) int64, ``cols`` (...) int64 (0 where out of
         range), ``in_range`` (...) bool. NaN queries are out of range.
     """
-    grid = BEVGrid.build(bev_grid)
     q = np.asarray(query_points, dtype=np.float64)
-    u, v = grid.to_cell_units(q[..., 0], q[..., 1])
-    # In cell units, not metres: the same test as the evidence kernel's.
-    in_range = (u >= 0) & (u < grid.w) & (v >= 0) & (v < grid.h)  # NaN: out
-    cols = np.where(in_range, np.floor(np.where(in_range, u, 0)), 0)
-    rows = np.where(in_range, np.floor(np.where(in_range, v, 0)), 0)
-    return rows.astype(np.int64), cols.astype(np.int64), in_range
+    return BEVGrid.build(bev_grid).cell_indices(q[..., 0], q[..., 1])
 
 
 def action_targets(

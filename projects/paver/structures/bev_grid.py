@@ -121,6 +121,29 @@ class BEVGrid:
         return ((x - self.x_min) / self.size_x * self.w,
                 (y - self.y_min) / self.size_y * self.h)
 
+    def cell_indices(self, x: np.ndarray,
+                     y: np.ndarray) -> Tuple[np.ndarray, np.ndarray,
+                                             np.ndarray]:
+        """The cell holding each point, from :meth:`to_cell_units`.
+
+        The in-range test is made on the cell units (``0 <= u < W``,
+        ``0 <= v < H``), the same test as the evidence kernel's, so a point
+        and the cell it marks always agree.
+
+        Args:
+            x, y (np.ndarray): LiDAR frame, metres, any shape.
+
+        Returns:
+            tuple[np.ndarray, np.ndarray, np.ndarray]: ``rows`` and ``cols``
+            int64 (0 where out of range) and ``inside`` bool, each the shape
+            of ``x``; NaN is out of range.
+        """
+        u, v = self.to_cell_units(x, y)
+        inside = (u >= 0) & (u < self.w) & (v >= 0) & (v < self.h)
+        cols = np.where(inside, np.floor(np.where(inside, u, 0)), 0)
+        rows = np.where(inside, np.floor(np.where(inside, v, 0)), 0)
+        return rows.astype(np.int64), cols.astype(np.int64), inside
+
     def to_grid_sample(self, x, y):
         """LiDAR-frame metres to ``grid_sample`` coordinates.
 
