@@ -1,6 +1,7 @@
 # PAVER pretraining of VAD-Base's BEV encoder (ResNet-50 C3-C5, 4-level FPN,
 # 6 encoder layers, 200 x 200 BEV, images scaled 0.8 to 1280 x 720 and padded
-# to 1280 x 736). Same recipe: 28,130 / 16 = 1,759 iterations per epoch.
+# to 1280 x 736; all in the model _base_). Same recipe: 28,130 / 16 = 1,759
+# iterations per epoch.
 _base_ = [
     './_base_/models/paver_vad-base.py',
     './_base_/datasets/nus-paver.py',
@@ -15,28 +16,21 @@ model = dict(
             _delete_=True, type='Pretrained',
             checkpoint='torchvision://resnet50')))
 
-_pc_range_ = [-15.0, -30.0, -2.0, 15.0, 30.0, 2.0]
-_bev_size_ = (200, 200)
-_target_steps_ = [
-    dict(type='LoadPointsFromFile', coord_type='LIDAR', load_dim=5, use_dim=5),
-    dict(type='LidarEvidenceTransform', point_cloud_range=_pc_range_,
-         bev_hw=_bev_size_),
-]
-_image_steps_ = [
-    dict(type='LoadMultiViewImageFromFiles', num_views=6),
-    dict(type='PaverMultiViewScalePad', scale=0.8, size_divisor=32),
-]
-_pack_ = dict(type='PaverPack3DInputs', keys=('img', ))
-train_pipeline = _image_steps_ + _target_steps_ + [
-    dict(type='ActionSampler', test_mode=False),
-    dict(type='PaverActionTargets', point_cloud_range=_pc_range_),
-    _pack_,
-]
-test_pipeline = _image_steps_ + _target_steps_ + [
-    dict(type='ActionSampler', test_mode=True),
-    dict(type='PaverActionTargets', point_cloud_range=_pc_range_),
-    _pack_,
-]
+# The model's BEV grid and image scale into the data steps and hooks, as in
+# paver_vad-tiny_4xb4-cosine-20e_nus.py.
+_from_model_ = dict(bev_grid=_base_.bev_grid, scale=_base_.img_scale)
+train_pipeline = [{
+    k: _from_model_.get(k) if v is None else v
+    for k, v in step.items()
+} for step in _base_.train_pipeline]
+test_pipeline = [{
+    k: _from_model_.get(k) if v is None else v
+    for k, v in step.items()
+} for step in _base_.test_pipeline]
+custom_hooks = [{
+    k: _from_model_.get(k) if v is None else v
+    for k, v in hook.items()
+} for hook in _base_.custom_hooks]
 train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
 val_dataloader = dict(dataset=dict(pipeline=test_pipeline))
 test_dataloader = val_dataloader

@@ -31,6 +31,9 @@ param_scheduler = [
          T_max=max_epochs, eta_min_ratio=1e-3, convert_to_iter_based=True),
 ]
 default_hooks = dict(logger=dict(interval=1))
-custom_hooks = [dict(type='PaverVisualizationHook', interval=10, val_interval=10)]
+# Every 10th iteration and validation batch (the base's hook, same grid).
+custom_hooks = [
+    dict(hook, interval=10, val_interval=10) for hook in _base_.custom_hooks
+]
 log_processor = dict(window_size=1)
 randomness = dict(seed=0)

@@ -1,32 +1,31 @@
-# nuScenes keyframes with VAD's info files, VAD-Tiny image size and BEV grid (the
-# VAD-Base config overrides both), and PAVER's sparse action targets from the LiDAR sweep.
+# nuScenes keyframes with VAD's info files, and PAVER's sparse action targets
+# from the LiDAR sweep. What the model fixes, the BEV grid and the image
+# scale, is stated once in the model _base_ (``bev_grid``, ``img_scale``):
+# here those arguments are None, and the experiment file, which sees both
+# _base_ files, fills them in (see paver_vad-tiny_4xb4-cosine-20e_nus.py).
 # (Names end in '_' so that they never clash with the model _base_'s.)
 dataset_type = 'PaverNuScenesDataset'
 data_root = 'data/nuscenes/'
-_pc_range_ = [-15.0, -30.0, -2.0, 15.0, 30.0, 2.0]
-_bev_size_ = (100, 100)  # (rows along y, cols along x)
-_img_scale_ = 0.4  # 1600 x 900 -> 640 x 360, padded to 640 x 384
 
-_target_steps_ = [
-    dict(type='LoadPointsFromFile', coord_type='LIDAR', load_dim=5, use_dim=5),
-    dict(type='LidarEvidenceTransform', point_cloud_range=_pc_range_,
-         bev_hw=_bev_size_),
-]
 _image_steps_ = [
     dict(type='LoadMultiViewImageFromFiles', num_views=6),
-    dict(type='PaverMultiViewScalePad', scale=_img_scale_, size_divisor=32),
+    dict(type='PaverMultiViewScalePad', scale=None, size_divisor=32),
+]
+_target_steps_ = [
+    dict(type='LoadPointsFromFile', coord_type='LIDAR', load_dim=5, use_dim=5),
+    dict(type='LidarEvidenceTransform', bev_grid=None),
 ]
 _pack_ = dict(type='PaverPack3DInputs', keys=('img', ))
 
 train_pipeline = _image_steps_ + _target_steps_ + [
     dict(type='ActionSampler', test_mode=False),
-    dict(type='PaverActionTargets', point_cloud_range=_pc_range_),
+    dict(type='PaverActionTargets', bev_grid=None),
     _pack_,
 ]
 # Evaluation rolls out the unperturbed control families.
 test_pipeline = _image_steps_ + _target_steps_ + [
     dict(type='ActionSampler', test_mode=True),
-    dict(type='PaverActionTargets', point_cloud_range=_pc_range_),
+    dict(type='PaverActionTargets', bev_grid=None),
     _pack_,
 ]
 

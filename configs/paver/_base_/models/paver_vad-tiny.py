@@ -1,14 +1,19 @@
 # PAVER pretraining model with VAD-Tiny's encoder (hustvl/VAD
 # projects/configs/VAD/VAD_tiny_e2e.py): ResNet-50 C5 -> FPN (1 level) ->
 # 3 BEVFormer layers on a 100 x 100 BEV, plus the 10K PAVER head.
-# Only the model; datasets and schedules live in their own _base_ files.
+# The model and what it fixes for the data: the BEV grid (stated here once)
+# and the image scale; datasets and schedules live in their own _base_ files.
 point_cloud_range = [-15.0, -30.0, -2.0, 15.0, 30.0, 2.0]
+# The one BEV grid: the encoder, the PAVER head and (through the experiment
+# files) every data step and the visualisation hook read it. 100 rows along
+# y (60 m / 100 = 0.6 m), 100 columns along x (30 m / 100 = 0.3 m).
+bev_grid = dict(point_cloud_range=point_cloud_range, bev_hw=(100, 100))
+# VAD-Tiny's input: 1600 x 900 -> 640 x 360, padded to 640 x 384.
+img_scale = 0.4
 _dim_ = 256
 _pos_dim_ = _dim_ // 2  # 128: col_embed (x) then row_embed (y)
 _ffn_dim_ = _dim_ * 2  # 512
 _num_levels_ = 1
-bev_h_ = 100  # rows along y: 60 m / 100 = 0.6 m
-bev_w_ = 100  # cols along x: 30 m / 100 = 0.3 m
 
 model = dict(
     type='PaverPretrainDetector',
@@ -40,17 +45,14 @@ model = dict(
         add_extra_convs='on_output',
         num_outs=_num_levels_,
         relu_before_extra_convs=True),
+    # The encoder sizes its BEV queries, the positional encoding's
+    # row_num_embed / col_num_embed and the encoder's pc_range from bev_grid.
     pts_bbox_head=dict(
-        type='PaverBEVHead',
-        bev_h=bev_h_,
-        bev_w=bev_w_,
-        pc_range=point_cloud_range,
+        type='PaverBEVEncoder',
+        bev_grid=bev_grid,
         embed_dims=_dim_,
         positional_encoding=dict(
-            type='mmdet.LearnedPositionalEncoding',
-            num_feats=_pos_dim_,
-            row_num_embed=bev_h_,
-            col_num_embed=bev_w_),
+            type='mmdet.LearnedPositionalEncoding', num_feats=_pos_dim_),
         transformer=dict(
             type='PaverPerceptionTransformer',
             num_feature_levels=4,  # VAD's default: 4 rows even for 1 level
@@ -63,7 +65,6 @@ model = dict(
             encoder=dict(
                 type='PaverBEVFormerEncoder',
                 num_layers=3,
-                pc_range=point_cloud_range,
                 num_points_in_pillar=4,
                 return_intermediate=False,
                 transformerlayers=dict(
@@ -89,12 +90,12 @@ model = dict(
     # 10K variant: 256 + 4,112 + 5,376 + 514 = 10,258 parameters.
     paver_head=dict(
         type='PaverHead',
+        bev_grid=bev_grid,
         in_channels=_dim_,
         proj_channels=16,
         proj_kernel_size=1,
         hidden_channels=256,
         use_mask=True,
         use_action_state=True,
-        pc_range=point_cloud_range,
         risk_weight=1.0,
         unknown_weight=0.5))
