@@ -38,26 +38,41 @@ DEMO_INFO = osp.join(ROOT, '..', 'shared', 'data', 'nuscenes_demo',
 
 def parse_args() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    p.add_argument('--config', default=osp.join(
-        ROOT, 'configs', 'paver', '_base_', 'models', 'paver_vad-tiny.py'),
+    p.add_argument(
+        '--config',
+        default=osp.join(ROOT, 'configs', 'paver', '_base_', 'models',
+                         'paver_vad-tiny.py'),
         help='config whose `model` is built (default: VAD-Tiny model)')
     p.add_argument('--device', default='cpu', choices=('cpu', 'cuda'))
     p.add_argument('--batch', type=int, default=1, help='samples per iter')
     p.add_argument('--iters', type=int, default=3, help='timed iterations')
     p.add_argument('--warmup', type=int, default=1, help='untimed iters')
-    p.add_argument('--amp', action='store_true',
-                   help='fp16 autocast + GradScaler (CUDA only)')
-    p.add_argument('--img-hw', type=int, nargs=2, default=(384, 640),
-                   help='padded network input size (VAD-Tiny: 384 640)')
-    p.add_argument('--scale', type=float, default=0.4,
-                   help='image scale of the calibration (VAD-Tiny: 0.4)')
+    p.add_argument(
+        '--amp',
+        action='store_true',
+        help='fp16 autocast + GradScaler (CUDA only)')
+    p.add_argument(
+        '--img-hw',
+        type=int,
+        nargs=2,
+        default=(384, 640),
+        help='padded network input size (VAD-Tiny: 384 640)')
+    p.add_argument(
+        '--scale',
+        type=float,
+        default=0.4,
+        help='image scale of the calibration (VAD-Tiny: 0.4)')
     p.add_argument('--num-slots', type=int, default=12, help='S')
     p.add_argument('--num-steps', type=int, default=6, help='T')
-    p.add_argument('--info', default=os.environ.get('PAVER_NUSCENES_INFO',
-                                                    DEMO_INFO),
-                   help='mmdet3d info .pkl for the camera calibration')
-    p.add_argument('--threads', type=int, default=0,
-                   help='torch CPU threads (0: leave torch default)')
+    p.add_argument(
+        '--info',
+        default=os.environ.get('PAVER_NUSCENES_INFO', DEMO_INFO),
+        help='mmdet3d info .pkl for the camera calibration')
+    p.add_argument(
+        '--threads',
+        type=int,
+        default=0,
+        help='torch CPU threads (0: leave torch default)')
     return p.parse_args()
 
 
@@ -70,8 +85,9 @@ def lidar2img_from_info(path: str, scale: float) -> np.ndarray:
     for cam in VAD_CAMERA_ORDER:
         k = np.eye(4)
         k[:3, :3] = np.asarray(info['images'][cam]['cam2img'])
-        mats.append(np.diag([scale, scale, 1, 1]) @ k @ np.asarray(
-            info['images'][cam]['lidar2cam']))
+        mats.append(
+            np.diag([scale, scale, 1, 1]) @ k @ np.asarray(
+                info['images'][cam]['lidar2cam']))
     return np.stack(mats)
 
 
@@ -103,11 +119,14 @@ def make_batch(args, device, bev_hw, generator):
     s, t = args.num_slots, args.num_steps
     samples: List = []
     for _ in range(args.batch):
-        ds = Det3DDataSample(metainfo=dict(
-            lidar2img=list(l2i), img_shape=[tuple(args.img_hw)] * 6,
-            can_bus=np.zeros(18)))
-        centers = torch.rand(s, t, 2, generator=generator) * torch.tensor(
-            [6., 25.]) + torch.tensor([-3., 0.])  # ahead of the car
+        ds = Det3DDataSample(
+            metainfo=dict(
+                lidar2img=list(l2i),
+                img_shape=[tuple(args.img_hw)] * 6,
+                can_bus=np.zeros(18)))
+        centers = torch.rand(
+            s, t, 2, generator=generator) * torch.tensor(
+                [6., 25.]) + torch.tensor([-3., 0.])  # ahead of the car
         ds.gt_paver = BaseDataElement(
             action_states=torch.randn(s, t, 4, generator=generator),
             action_centers=centers,
@@ -116,8 +135,13 @@ def make_batch(args, device, bev_hw, generator):
             target_valid=torch.ones(s, t, dtype=torch.bool),
             corridor_mask=torch.rand(*bev_hw, generator=generator) < 0.03)
         samples.append(ds.to(device))
-    imgs = torch.randn(args.batch, 6, 3, *args.img_hw, generator=generator,
-                       ) * 50.
+    imgs = torch.randn(
+        args.batch,
+        6,
+        3,
+        *args.img_hw,
+        generator=generator,
+    ) * 50.
     return dict(imgs=imgs.to(device)), samples, calib
 
 
@@ -156,8 +180,8 @@ def main() -> None:
     scaler = torch.amp.GradScaler('cuda', enabled=args.amp)
 
     def autocast():
-        return torch.autocast(device_type=device, dtype=torch.float16,
-                              enabled=args.amp)
+        return torch.autocast(
+            device_type=device, dtype=torch.float16, enabled=args.amp)
 
     fwd_bwd, opt_step = [], []
     if device == 'cuda':
@@ -178,10 +202,11 @@ def main() -> None:
         if it >= args.warmup:
             fwd_bwd.append(t1 - t0)
             opt_step.append(t2 - t1)
-        print(f'iter {it}{" (warm-up)" if it < args.warmup else ""}: '
-              f'fwd+bwd {t1 - t0:.3f} s, optimizer {t2 - t1:.3f} s, '
-              + ', '.join(f'{k} {v.item():.4f}' for k, v in losses.items()),
-              flush=True)
+        print(
+            f'iter {it}{" (warm-up)" if it < args.warmup else ""}: '
+            f'fwd+bwd {t1 - t0:.3f} s, optimizer {t2 - t1:.3f} s, ' +
+            ', '.join(f'{k} {v.item():.4f}' for k, v in losses.items()),
+            flush=True)
 
     # The PAVER head alone, on detached BEV features of this batch.
     metas = [s.metainfo for s in samples]

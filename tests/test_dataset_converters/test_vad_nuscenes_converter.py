@@ -1,5 +1,6 @@
 """VAD-format infos from the demo scene through nuscenes-devkit
-(projects.paver.dataset_converters and its command line, tools/create_data.py)."""
+(projects.paver.dataset_converters and its command line,
+tools/create_data.py)."""
 import json
 import os
 import os.path as osp
@@ -9,29 +10,32 @@ import shutil
 import numpy as np
 import pytest
 from pyquaternion import Quaternion
-
 from tests.conftest import DEMO_FRAMES as NUM_FRAMES
 from tests.conftest import load_tool
 
 # VAD's nuScenes camera order, stated here independently of the package.
 VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
                'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
-VAD_KEYS = ('lidar_path', 'token', 'prev', 'next', 'frame_idx', 'scene_token', 'timestamp',
-            'can_bus', 'lidar2ego_translation', 'lidar2ego_rotation', 'ego2global_translation',
-            'ego2global_rotation', 'cams', 'sweeps', 'gt_ego_lcf_feat', 'gt_boxes', 'gt_names',
-            'gt_velocity', 'num_lidar_pts', 'valid_flag')
+VAD_KEYS = ('lidar_path', 'token', 'prev', 'next', 'frame_idx', 'scene_token',
+            'timestamp', 'can_bus', 'lidar2ego_translation',
+            'lidar2ego_rotation', 'ego2global_translation',
+            'ego2global_rotation', 'cams', 'sweeps', 'gt_ego_lcf_feat',
+            'gt_boxes', 'gt_names', 'gt_velocity', 'num_lidar_pts',
+            'valid_flag')
 CAM_KEYS = ('data_path', 'type', 'sample_data_token', 'sensor2ego_translation',
-            'sensor2ego_rotation', 'ego2global_translation', 'ego2global_rotation', 'timestamp',
-            'sensor2lidar_rotation', 'sensor2lidar_translation', 'cam_intrinsic')
-
+            'sensor2ego_rotation', 'ego2global_translation',
+            'ego2global_rotation', 'timestamp', 'sensor2lidar_rotation',
+            'sensor2lidar_translation', 'cam_intrinsic')
 
 # The command line, loaded as the script it is (tools/ is not a package).
 converter = load_tool('create_data')
 
 
 def _convert(root: str, out_dir: str, *extra: str) -> tuple:
-    train, val = converter.main(['--root', root, '--version', 'v1.0-mini', '--out-dir', out_dir,
-                                 '--quiet', *extra])
+    train, val = converter.main([
+        '--root', root, '--version', 'v1.0-mini', '--out-dir', out_dir,
+        '--quiet', *extra
+    ])
     with open(train, 'rb') as f_train, open(val, 'rb') as f_val:
         return pickle.load(f_train), pickle.load(f_val)
 
@@ -65,74 +69,106 @@ def _pose(translation, rotation) -> np.ndarray:
 
 def test_writes_vad_files(converted, meta, demo):
     train, val = converted
-    assert train['metadata'] == dict(version='v1.0-mini', can_bus=True, split='all')
-    assert len(train['infos']) == len(val['infos']) == NUM_FRAMES  # one scene in both files
+    assert train['metadata'] == dict(
+        version='v1.0-mini', can_bus=True, split='all')
+    assert len(train['infos']) == len(
+        val['infos']) == NUM_FRAMES  # one scene in both files
     infos = train['infos']
     for k, (info, frame) in enumerate(zip(infos, meta['frames'])):
         assert set(VAD_KEYS) <= set(info)
         assert tuple(info['cams']) == VAD_CAMERAS
         assert all(set(CAM_KEYS) <= set(cam) for cam in info['cams'].values())
-        assert info['token'] == frame['sample_token'] and info['frame_idx'] == k
+        assert info['token'] == frame['sample_token']
+        assert info['frame_idx'] == k
         assert info['scene_token'] == meta['scene_token']
-        assert info['timestamp'] == frame['timestamp'] and isinstance(info['timestamp'], int)
+        assert info['timestamp'] == frame['timestamp'] and isinstance(
+            info['timestamp'], int)
         assert info['prev'] == (infos[k - 1]['token'] if k else '')
-        assert info['next'] == (infos[k + 1]['token'] if k + 1 < NUM_FRAMES else '')
+        assert info['next'] == (
+            infos[k + 1]['token'] if k + 1 < NUM_FRAMES else '')
         assert info['lidar_path'] == osp.join(demo, frame['lidar_path'])
         assert osp.isfile(info['lidar_path'])
         for cam in VAD_CAMERAS:
-            assert info['cams'][cam]['data_path'] == osp.join(demo, frame['cams'][cam]['filename'])
-        assert info['can_bus'].shape == (18, ) and info['gt_ego_lcf_feat'].shape == (9, )
-        # Sweeps follow the LIDAR_TOP sample_data chain back (keyframes only in the demo).
-        assert [s['timestamp'] for s in info['sweeps']] == [i['timestamp'] for i in infos[:k]][::-1]
+            assert info['cams'][cam]['data_path'] == osp.join(
+                demo, frame['cams'][cam]['filename'])
+        assert info['can_bus'].shape == (
+            18, ) and info['gt_ego_lcf_feat'].shape == (9, )
+        # Sweeps follow the LIDAR_TOP sample_data chain back (keyframes only in
+        # the demo).
+        assert [s['timestamp'] for s in info['sweeps']
+                ] == [i['timestamp'] for i in infos[:k]][::-1]
 
 
 def test_poses_and_calibrations_match_the_generator(infos, meta):
     lidar = meta['calibration']['LIDAR_TOP']
     for info, frame in zip(infos, meta['frames']):
-        np.testing.assert_allclose(info['ego2global_translation'], frame['ego2global_translation'])
-        np.testing.assert_allclose(info['ego2global_rotation'], frame['ego2global_rotation'])
-        np.testing.assert_allclose(info['lidar2ego_translation'], lidar['translation'])
-        np.testing.assert_allclose(info['lidar2ego_rotation'], lidar['rotation'])
-        lidar2global = np.array(frame['ego2global']) @ np.array(lidar['sensor2ego'])
+        np.testing.assert_allclose(info['ego2global_translation'],
+                                   frame['ego2global_translation'])
+        np.testing.assert_allclose(info['ego2global_rotation'],
+                                   frame['ego2global_rotation'])
+        np.testing.assert_allclose(info['lidar2ego_translation'],
+                                   lidar['translation'])
+        np.testing.assert_allclose(info['lidar2ego_rotation'],
+                                   lidar['rotation'])
+        lidar2global = np.array(frame['ego2global']) @ np.array(
+            lidar['sensor2ego'])
         for cam in VAD_CAMERAS:
-            got, want, calib = info['cams'][cam], frame['cams'][cam], meta['calibration'][cam]
-            np.testing.assert_allclose(got['cam_intrinsic'], calib['camera_intrinsic'])
-            np.testing.assert_allclose(got['sensor2ego_rotation'], calib['rotation'])
+            got, want, calib = info['cams'][cam], frame['cams'][cam], meta[
+                'calibration'][cam]
+            np.testing.assert_allclose(got['cam_intrinsic'],
+                                       calib['camera_intrinsic'])
+            np.testing.assert_allclose(got['sensor2ego_rotation'],
+                                       calib['rotation'])
             np.testing.assert_allclose(got['ego2global_translation'],
                                        want['ego2global_translation'])
-            assert got['timestamp'] == want['timestamp'] == info['timestamp'] + calib[
-                'time_offset_us']
+            assert got['timestamp'] == want[
+                'timestamp'] == info['timestamp'] + calib['time_offset_us']
             sensor2lidar = np.eye(4)
             sensor2lidar[:3, :3] = got['sensor2lidar_rotation']
             sensor2lidar[:3, 3] = got['sensor2lidar_translation']
-            np.testing.assert_allclose(sensor2lidar, want['sensor2lidar'], atol=1e-9)
-            # The same from the tables by hand: camera -> its ego pose -> global -> LiDAR.
-            cam2global = _pose(got['ego2global_translation'], got['ego2global_rotation']) @ _pose(
-                got['sensor2ego_translation'], got['sensor2ego_rotation'])
-            np.testing.assert_allclose(np.linalg.inv(lidar2global) @ cam2global, sensor2lidar,
-                                       atol=1e-9)
-            # It includes the ego motion between the camera and LiDAR timestamps (0.5-43 ms).
-            static = np.linalg.inv(np.array(lidar['sensor2ego'])) @ np.array(calib['sensor2ego'])
+            np.testing.assert_allclose(
+                sensor2lidar, want['sensor2lidar'], atol=1e-9)
+            # The same from the tables by hand: camera -> its ego pose ->
+            # global -> LiDAR.
+            cam2global = _pose(got['ego2global_translation'],
+                               got['ego2global_rotation']) @ _pose(
+                                   got['sensor2ego_translation'],
+                                   got['sensor2ego_rotation'])
+            np.testing.assert_allclose(
+                np.linalg.inv(lidar2global) @ cam2global,
+                sensor2lidar,
+                atol=1e-9)
+            # It includes the ego motion between the camera and LiDAR
+            # timestamps (0.5-43 ms).
+            static = np.linalg.inv(np.array(lidar['sensor2ego'])) @ np.array(
+                calib['sensor2ego'])
             moved = frame['speed'] * abs(calib['time_offset_us']) * 1e-6
-            assert np.linalg.norm(static[:3, 3] - sensor2lidar[:3, 3]) == pytest.approx(
-                moved, rel=0.05, abs=1e-4)
+            assert np.linalg.norm(static[:3, 3] -
+                                  sensor2lidar[:3, 3]) == pytest.approx(
+                                      moved, rel=0.05, abs=1e-4)
 
 
 def test_speeds_from_the_can_bus(infos, meta):
     motion = meta['ego_motion']
-    steer = -motion['steer_ratio'] * np.arctan(motion['wheelbase'] * motion['curvature'])
+    steer = -motion['steer_ratio'] * np.arctan(
+        motion['wheelbase'] * motion['curvature'])
     for info, frame in zip(infos, meta['frames']):
         v, can, feat = frame['speed'], info['can_bus'], info['gt_ego_lcf_feat']
         assert info['speed_source'] == 'can_bus'
         assert feat[7] == pytest.approx(v, abs=1e-5)
         np.testing.assert_allclose(can[13:16], [v, 0, 0], atol=1e-9)
-        np.testing.assert_allclose(can[0:3], frame['ego2global_translation'], atol=1e-9)
-        np.testing.assert_allclose(can[3:7], frame['ego2global_rotation'], atol=1e-9)
-        np.testing.assert_allclose(can[7:9], [frame['accel'], v * v * motion['curvature']])
-        assert can[12] == pytest.approx(frame['yaw_rate']) and can[16:].tolist() == [0, 0]
+        np.testing.assert_allclose(
+            can[0:3], frame['ego2global_translation'], atol=1e-9)
+        np.testing.assert_allclose(
+            can[3:7], frame['ego2global_rotation'], atol=1e-9)
+        np.testing.assert_allclose(
+            can[7:9], [frame['accel'], v * v * motion['curvature']])
+        assert can[12] == pytest.approx(
+            frame['yaw_rate']) and can[16:].tolist() == [0, 0]
         np.testing.assert_allclose(feat[2:4], can[7:9], rtol=1e-6)
         np.testing.assert_allclose(feat[5:7], [4.084, 1.85], rtol=1e-6)
-        assert feat[8] == pytest.approx(2 * steer / 2.588, rel=1e-5)  # VAD's steering term
+        assert feat[8] == pytest.approx(
+            2 * steer / 2.588, rel=1e-5)  # VAD's steering term
         assert feat[4] == pytest.approx(frame['yaw_rate'], abs=2e-3)
         # Ego-pose velocity in the LiDAR frame: forward is +y.
         assert feat[1] == pytest.approx(v, abs=0.2) and abs(feat[0]) < 0.1
@@ -142,48 +178,66 @@ def test_fallback_without_can_bus(demo, meta, tmp_path, capsys):
     train, _ = _convert(demo, str(tmp_path), '--no-can-bus')
     assert 'CAN bus expansion not found' in capsys.readouterr().out
     assert train['metadata']['can_bus'] is False
-    half_step = meta['ego_motion']['accel'] * 0.25  # one-sided difference error at scene ends
+    half_step = meta['ego_motion'][
+        'accel'] * 0.25  # one-sided difference error at scene ends
     for k, (info, frame) in enumerate(zip(train['infos'], meta['frames'])):
         assert info['speed_source'] == 'ego_pose'
-        np.testing.assert_array_equal(info['can_bus'], np.zeros(18))  # VAD writes zeros too
+        np.testing.assert_array_equal(info['can_bus'],
+                                      np.zeros(18))  # VAD writes zeros too
         feat = info['gt_ego_lcf_feat']
         interior = 0 < k < NUM_FRAMES - 1
-        assert feat[7] == pytest.approx(frame['speed'], abs=1e-3 if interior else half_step + 1e-3)
+        assert feat[7] == pytest.approx(
+            frame['speed'], abs=1e-3 if interior else half_step + 1e-3)
         assert feat[8] == 0 and feat[2:4].tolist() == [0, 0]
         assert np.hypot(feat[0], feat[1]) == pytest.approx(feat[7], rel=1e-3)
 
 
 def test_missing_can_bus_folder_falls_back(demo, tmp_path, capsys):
-    train, _ = _convert(demo, str(tmp_path), '--can-bus', str(tmp_path / 'nowhere'))
+    train, _ = _convert(demo, str(tmp_path), '--can-bus',
+                        str(tmp_path / 'nowhere'))
     assert str(tmp_path / 'nowhere' / 'can_bus') in capsys.readouterr().out
     assert {i['speed_source'] for i in train['infos']} == {'ego_pose'}
 
 
 def test_boxes_in_the_lidar_frame(infos, meta):
     lidar2ego = np.array(meta['calibration']['LIDAR_TOP']['sensor2ego'])
-    detection = {'car', 'truck', 'bus', 'pedestrian', 'traffic_cone', 'barrier'}
+    detection = {
+        'car', 'truck', 'bus', 'pedestrian', 'traffic_cone', 'barrier'
+    }
     lead = next(i for i in meta['instances'] if i['speed_along_road'] == 7.5)
     for k, (info, frame) in enumerate(zip(infos, meta['frames'])):
-        anns = {a['token']: a for inst in meta['instances'] for a in inst['annotations']
-                if a['frame'] == k}
-        assert info['gt_boxes'].shape == (len(anns), 7) and np.isfinite(info['gt_boxes']).all()
+        anns = {
+            a['token']: a
+            for inst in meta['instances'] for a in inst['annotations']
+            if a['frame'] == k
+        }
+        assert info['gt_boxes'].shape == (len(anns), 7) and np.isfinite(
+            info['gt_boxes']).all()
         assert set(info['gt_names']) <= detection
-        assert sorted(info['num_lidar_pts']) == sorted(a['num_lidar_pts'] for a in anns.values())
+        assert sorted(info['num_lidar_pts']) == sorted(a['num_lidar_pts']
+                                                       for a in anns.values())
         global2lidar = np.linalg.inv(np.array(frame['ego2global']) @ lidar2ego)
         lead_ann = next(a for a in lead['annotations'] if a['frame'] == k)
-        centre = global2lidar[:3, :3] @ lead_ann['translation'] + global2lidar[:3, 3]
-        i = int(np.argmin(np.linalg.norm(info['gt_boxes'][:, :3] - centre, axis=1)))
+        centre = global2lidar[:3, :3] @ lead_ann[
+            'translation'] + global2lidar[:3, 3]
+        i = int(
+            np.argmin(
+                np.linalg.norm(info['gt_boxes'][:, :3] - centre, axis=1)))
         np.testing.assert_allclose(info['gt_boxes'][i, :3], centre, atol=1e-6)
         assert info['gt_names'][i] == 'car'
-        np.testing.assert_allclose(info['gt_boxes'][i, 3:6], lead['size'], rtol=1e-6)  # w, l, h
-        # Driving ahead (+y) at 7.5 m/s, yaw about +90 deg in the LiDAR frame -> VAD's -yaw - pi/2.
+        np.testing.assert_allclose(
+            info['gt_boxes'][i, 3:6], lead['size'], rtol=1e-6)  # w, l, h
+        # Driving ahead (+y) at 7.5 m/s, yaw about +90 deg in the LiDAR frame
+        # -> VAD's -yaw - pi/2.
         assert info['gt_boxes'][i, 6] == pytest.approx(-np.pi, abs=0.1)
-        assert np.linalg.norm(info['gt_velocity'][i]) == pytest.approx(7.5, abs=0.05)
+        assert np.linalg.norm(info['gt_velocity'][i]) == pytest.approx(
+            7.5, abs=0.05)
         assert info['gt_velocity'][i, 1] > 7.0
 
 
 def _mirror(src: str, dst: str, skip: str = '') -> None:
-    """A nuScenes root at ``dst`` of symlinks to ``src``, without the file ``skip``."""
+    """A nuScenes root at ``dst`` of symlinks to ``src``, without the file
+    ``skip``."""
     for dirpath, _, files in os.walk(src):
         rel = osp.relpath(dirpath, src)
         os.makedirs(osp.join(dst, rel), exist_ok=True)
@@ -197,8 +251,10 @@ def test_missing_table_is_named(demo, tmp_path):
     with pytest.raises(FileNotFoundError, match='sample_data.json'):
         _convert(str(tmp_path / 'root'), str(tmp_path))
     with pytest.raises(FileNotFoundError, match='v1.0-trainval'):
-        converter.main(['--root', demo, '--version', 'v1.0-trainval', '--out-dir', str(tmp_path),
-                        '--quiet'])
+        converter.main([
+            '--root', demo, '--version', 'v1.0-trainval', '--out-dir',
+            str(tmp_path), '--quiet'
+        ])
 
 
 def test_missing_lidar_file_names_file_and_sample(demo, meta, tmp_path):

@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 from pyquaternion import Quaternion
-
-from projects.paver.demo.scene_layout import build_world
 from tests.conftest import DEMO_FRAMES as NUM_FRAMES
 from tests.conftest import load_tool
+
+from projects.paver.demo.scene_layout import build_world
 
 # VAD's nuScenes camera order, stated here independently of the package.
 VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
@@ -47,14 +47,16 @@ def _pose(translation, rotation) -> np.ndarray:
 
 
 def _sweep(demo: str, frame: dict) -> np.ndarray:
-    return np.fromfile(osp.join(demo, frame['lidar_path']), dtype=np.float32).reshape(-1, 5)
+    return np.fromfile(
+        osp.join(demo, frame['lidar_path']), dtype=np.float32).reshape(-1, 5)
 
 
 def _cam2global(nusc, sd_token: str) -> np.ndarray:
     sd = nusc.get('sample_data', sd_token)
     cs = nusc.get('calibrated_sensor', sd['calibrated_sensor_token'])
     ep = nusc.get('ego_pose', sd['ego_pose_token'])
-    return _pose(ep['translation'], ep['rotation']) @ _pose(cs['translation'], cs['rotation'])
+    return _pose(ep['translation'], ep['rotation']) @ _pose(
+        cs['translation'], cs['rotation'])
 
 
 def test_devkit_loads_tables(nusc, meta, demo):
@@ -67,7 +69,8 @@ def test_devkit_loads_tables(nusc, meta, demo):
         assert set(sample['data']) == {'LIDAR_TOP', *VAD_CAMERAS}
         chain.append(sample)
         token = sample['next']
-    assert [s['token'] for s in chain] == [f['sample_token'] for f in meta['frames']]
+    assert [s['token']
+            for s in chain] == [f['sample_token'] for f in meta['frames']]
     assert chain[-1]['token'] == scene['last_sample_token']
     assert np.all(np.diff([s['timestamp'] for s in chain]) == 500000)
     for sd in nusc.sample_data:
@@ -76,14 +79,19 @@ def test_devkit_loads_tables(nusc, meta, demo):
             assert (sd['width'], sd['height']) == (1600, 900)
     names = {a['category_name'] for a in nusc.sample_annotation}
     assert {'vehicle.car', 'vehicle.truck', 'human.pedestrian.adult'} <= names
-    moving = nusc.get('attribute', nusc.field2token('attribute', 'name', 'vehicle.moving')[0])
-    assert any(moving['token'] in a['attribute_tokens'] for a in nusc.sample_annotation)
-    for inst in nusc.instance:  # the annotation chain of every instance is complete
+    moving = nusc.get(
+        'attribute',
+        nusc.field2token('attribute', 'name', 'vehicle.moving')[0])
+    assert any(moving['token'] in a['attribute_tokens']
+               for a in nusc.sample_annotation)
+    # The annotation chain of every instance is complete.
+    for inst in nusc.instance:
         token, count = inst['first_annotation_token'], 0
         while token:
             count, last = count + 1, token
             token = nusc.get('sample_annotation', token)['next']
-        assert (count, last) == (inst['nbr_annotations'], inst['last_annotation_token'])
+        assert (count, last) == (inst['nbr_annotations'],
+                                 inst['last_annotation_token'])
     # The map mask the devkit attaches puts the ego on the drivable area.
     mask = nusc.get('map', nusc.log[0]['map_token'])['mask']
     xy = np.array([f['ego2global_translation'][:2] for f in meta['frames']])
@@ -95,16 +103,24 @@ def test_ego_poses_and_speeds(nusc, meta):
     motion = meta['ego_motion']
     for k, frame in enumerate(meta['frames']):
         sample = nusc.get('sample', frame['sample_token'])
-        ep = nusc.get('ego_pose', nusc.get('sample_data', sample['data']['LIDAR_TOP'])[
-            'ego_pose_token'])
-        np.testing.assert_allclose(ep['translation'], frame['ego2global_translation'])
-        np.testing.assert_allclose(ep['rotation'], frame['ego2global_rotation'])
-        assert frame['speed'] == pytest.approx(motion['speed0'] + motion['accel'] * 0.5 * k)
-    # Travelled distance between keyframes = mean speed x 0.5 s (constant acceleration).
+        ep = nusc.get(
+            'ego_pose',
+            nusc.get('sample_data',
+                     sample['data']['LIDAR_TOP'])['ego_pose_token'])
+        np.testing.assert_allclose(ep['translation'],
+                                   frame['ego2global_translation'])
+        np.testing.assert_allclose(ep['rotation'],
+                                   frame['ego2global_rotation'])
+        assert frame['speed'] == pytest.approx(motion['speed0'] +
+                                               motion['accel'] * 0.5 * k)
+    # Travelled distance between keyframes = mean speed x 0.5 s (constant
+    # acceleration).
     xy = np.array([f['ego2global_translation'][:2] for f in meta['frames']])
     speeds = np.array([f['speed'] for f in meta['frames']])
-    np.testing.assert_allclose(np.linalg.norm(np.diff(xy, axis=0), axis=1) / 0.5,
-                               (speeds[1:] + speeds[:-1]) / 2, rtol=1e-4)
+    np.testing.assert_allclose(
+        np.linalg.norm(np.diff(xy, axis=0), axis=1) / 0.5,
+        (speeds[1:] + speeds[:-1]) / 2,
+        rtol=1e-4)
 
 
 def test_can_bus_expansion(demo, meta):
@@ -114,14 +130,17 @@ def test_can_bus_expansion(demo, meta):
     by_time = {m['utime']: m for m in pose}
     for frame in meta['frames']:
         msg = by_time[frame['timestamp']]
-        np.testing.assert_allclose(msg['vel'], [frame['speed'], 0, 0], atol=1e-9)
-        np.testing.assert_allclose(msg['pos'], frame['ego2global_translation'], atol=1e-9)
+        np.testing.assert_allclose(
+            msg['vel'], [frame['speed'], 0, 0], atol=1e-9)
+        np.testing.assert_allclose(
+            msg['pos'], frame['ego2global_translation'], atol=1e-9)
     motion, t0 = meta['ego_motion'], meta['frames'][0]['timestamp']
     monitor = can.get_messages('scene-9000', 'vehicle_monitor')
     for msg in monitor:
         t = (msg['utime'] - t0) * 1e-6
         speed = min(motion['speed0'] + motion['accel'] * t, motion['speed1'])
-        assert msg['vehicle_speed'] / 3.6 == pytest.approx(speed, abs=0.01)  # km/h
+        assert msg['vehicle_speed'] / 3.6 == pytest.approx(
+            speed, abs=0.01)  # km/h
     assert len(can.get_messages('scene-9000', 'route')) > 100
 
 
@@ -129,20 +148,24 @@ def test_lidar_sweeps(demo, meta):
     for frame in meta['frames']:
         pts = _sweep(demo, frame)
         assert pts.shape == (34688, 5) and np.isfinite(pts).all()
-        np.testing.assert_array_equal(np.bincount(pts[:, 4].astype(int)), [1084] * 32)
+        np.testing.assert_array_equal(
+            np.bincount(pts[:, 4].astype(int)), [1084] * 32)
         assert pts[:, 3].min() >= 0 and pts[:, 3].max() <= 255
-        near = np.linalg.norm(pts[:, :3], axis=1) < 2.0  # ego roof and no-return points
+        near = np.linalg.norm(
+            pts[:, :3], axis=1) < 2.0  # ego roof and no-return points
         assert 0.15 < near.mean() < 0.35
         assert near.sum() == frame['num_points_within_2m']
         assert np.abs(pts[:, :2]).max() < 71.0
 
 
 def test_lidar_ground_follows_the_documented_slope(demo, meta):
-    """Road points lie on the meta's ground planes, and the road ahead is higher."""
+    """Road points lie on the meta's ground planes, and the road ahead is
+    higher."""
     frame = meta['frames'][0]
     pts = _sweep(demo, frame)
     lidar2ego = np.array(meta['calibration']['LIDAR_TOP']['sensor2ego'])
-    to_scene = np.linalg.inv(meta['scene_to_global']) @ np.array(frame['ego2global']) @ lidar2ego
+    to_scene = np.linalg.inv(meta['scene_to_global']) @ np.array(
+        frame['ego2global']) @ lidar2ego
     road = (np.abs(pts[:, 0]) < 5) & (pts[:, 1] > 3) & (pts[:, 1] < 25)
     xyz = pts[road, :3] @ to_scene[:3, :3].T + to_scene[:3, 3]
     planes = np.array(meta['ground']['planes'])
@@ -152,7 +175,8 @@ def test_lidar_ground_follows_the_documented_slope(demo, meta):
     ground = pts[road][on_ground]
     near = np.median(ground[(ground[:, 1] < 6), 2])
     ahead = np.median(ground[(ground[:, 1] > 12) & (ground[:, 1] < 19), 2])
-    # The sensor sits 1.84 m up; nuScenes' lidar2ego tilts it by 1.4 deg, lifting the road ahead.
+    # The sensor sits 1.84 m up; nuScenes' lidar2ego tilts it by 1.4 deg,
+    # lifting the road ahead.
     assert near == pytest.approx(-1.84 + 0.024 * 4.5, abs=0.08)
     assert ahead - near > 0.3
 
@@ -167,58 +191,78 @@ def test_rays_hit_the_annotated_boxes(nusc, demo, meta):
         for box in boxes:
             ann = nusc.get('sample_annotation', box.token)
             inside = points_in_box(box, pts[:, :3].T, wlh_factor=1.1).sum()
-            assert inside >= 0.9 * ann['num_lidar_pts'], (box.name, inside, ann['num_lidar_pts'])
+            assert inside >= 0.9 * ann['num_lidar_pts'], (box.name, inside,
+                                                          ann['num_lidar_pts'])
             counted.append(ann['num_lidar_pts'])
         assert sum(counted) > 500 and sum(c > 0 for c in counted) >= 8
 
 
 def test_images_and_depth_maps(demo, meta):
     depth_meta = meta['depth_maps']
-    assert (depth_meta['dtype'], depth_meta['unit'], depth_meta['invalid']) == ('uint16', 'mm', 0)
+    assert (depth_meta['dtype'], depth_meta['unit'],
+            depth_meta['invalid']) == ('uint16', 'mm', 0)
     for cam, info in meta['frames'][0]['cams'].items():
         img = cv2.imread(osp.join(demo, info['filename']))
-        depth = cv2.imread(osp.join(demo, info['depth_filename']), cv2.IMREAD_UNCHANGED)
+        depth = cv2.imread(
+            osp.join(demo, info['depth_filename']), cv2.IMREAD_UNCHANGED)
         assert img.shape == (900, 1600, 3) and depth.shape == (900, 1600)
         assert depth.dtype == np.uint16
-        assert info['depth_filename'] == info['filename'][:-4] + depth_meta['suffix']
+        assert info[
+            'depth_filename'] == info['filename'][:-4] + depth_meta['suffix']
         assert (depth > 0).mean() > 0.5, cam
-        if cam in ('CAM_FRONT', 'CAM_BACK'):  # sky down the road (no surface: depth 0)
+        if cam in ('CAM_FRONT',
+                   'CAM_BACK'):  # sky down the road (no surface: depth 0)
             assert (depth[:450] == 0).mean() > 0.05
-        assert 2000 < depth[-1, 800] < 8000, cam  # the road a few metres from the car
-    front = cv2.imread(osp.join(demo, meta['frames'][0]['cams']['CAM_FRONT']['filename']))
-    sky, road = front[:20, 750:850].mean((0, 1)), front[-20:, 750:850].mean((0, 1))
+        assert 2000 < depth[
+            -1, 800] < 8000, cam  # the road a few metres from the car
+    front = cv2.imread(
+        osp.join(demo, meta['frames'][0]['cams']['CAM_FRONT']['filename']))
+    sky, road = front[:20, 750:850].mean((0, 1)), front[-20:, 750:850].mean(
+        (0, 1))
     assert sky[0] > sky[2] + 30  # blue sky (BGR)
-    assert np.abs(road - road.mean()).max() < 15 and road.mean() < 110  # grey asphalt
+    assert np.abs(road -
+                  road.mean()).max() < 15 and road.mean() < 110  # grey asphalt
 
 
 def _lead_car(meta: dict) -> dict:
-    return next(i for i in meta['instances']
-                if i['category'] == 'vehicle.car' and i['speed_along_road'] == 7.5)
+    return next(
+        i for i in meta['instances']
+        if i['category'] == 'vehicle.car' and i['speed_along_road'] == 7.5)
 
 
 def test_box_centre_projects_where_expected(nusc, demo, meta):
-    """The lead car's centre lands near the middle of CAM_FRONT, on the car's own pixels."""
+    """The lead car's centre lands near the middle of CAM_FRONT, on the car's
+    own pixels."""
     lead = _lead_car(meta)
     for ann in lead['annotations']:
         frame = meta['frames'][ann['frame']]
         sd_token = frame['cams']['CAM_FRONT']['sample_data_token']
         cam2global = _cam2global(nusc, sd_token)
         centre = np.linalg.inv(cam2global) @ np.r_[ann['translation'], 1.0]
-        intrinsic = np.array(nusc.get('calibrated_sensor', nusc.get(
-            'sample_data', sd_token)['calibrated_sensor_token'])['camera_intrinsic'])
+        intrinsic = np.array(
+            nusc.get(
+                'calibrated_sensor',
+                nusc.get(
+                    'sample_data',
+                    sd_token)['calibrated_sensor_token'])['camera_intrinsic'])
         u, v = (intrinsic @ centre[:3])[:2] / centre[2]
         assert abs(u - 800) < 150 and 491 < v < 700, (u, v)
-        depth = cv2.imread(osp.join(demo, frame['cams']['CAM_FRONT']['depth_filename']),
-                           cv2.IMREAD_UNCHANGED)[int(round(v)), int(round(u))] / 1000.0
-        # Boxes are annotated at the LiDAR time; the camera fires 35 ms earlier, when the car
-        # (7.5 m/s) was 0.27 m nearer: its rear face lies length / 2 + 0.27 m before the centre.
-        shift = 7.5 * abs(meta['calibration']['CAM_FRONT']['time_offset_us']) * 1e-6
+        depth = cv2.imread(
+            osp.join(demo, frame['cams']['CAM_FRONT']['depth_filename']),
+            cv2.IMREAD_UNCHANGED)[int(round(v)), int(round(u))] / 1000.0
+        # Boxes are annotated at the LiDAR time; the camera fires 35 ms
+        # earlier, when the car (7.5 m/s) was 0.27 m nearer: its rear face lies
+        # length / 2 + 0.27 m before the centre.
+        shift = 7.5 * abs(
+            meta['calibration']['CAM_FRONT']['time_offset_us']) * 1e-6
         rear = centre[2] - lead['size'][1] / 2 - shift
         assert rear - 0.1 < depth < rear + 0.1, (depth, rear)
-        colour = cv2.imread(osp.join(demo, frame['cams']['CAM_FRONT']['filename']))[
-            int(round(v)), int(round(u))].astype(float)
+        colour = cv2.imread(
+            osp.join(demo, frame['cams']['CAM_FRONT']['filename']))[
+                int(round(v)), int(round(u))].astype(float)
         ratio = colour / (np.array(lead['colour_bgr']) + 1.0)
-        assert ratio.max() - ratio.min() < 0.35  # a shade of the car's own colour
+        assert ratio.max() - ratio.min(
+        ) < 0.35  # a shade of the car's own colour
         # The devkit agrees that the box is in the image.
         _, boxes, _ = nusc.get_sample_data(sd_token)
         assert ann['token'] in {b.token for b in boxes}
@@ -232,7 +276,8 @@ def test_depth_maps_agree_with_lidar(nusc, demo, meta):
     lidar2global = _cam2global(nusc, sample['data']['LIDAR_TOP'])
     for cam in ('CAM_FRONT', 'CAM_BACK_LEFT'):
         info = frame['cams'][cam]
-        lidar2cam = np.linalg.inv(_cam2global(nusc, info['sample_data_token'])) @ lidar2global
+        lidar2cam = np.linalg.inv(
+            _cam2global(nusc, info['sample_data_token'])) @ lidar2global
         xyz = pts[:, :3] @ lidar2cam[:3, :3].T + lidar2cam[:3, 3]
         f, cx, cy = (meta['calibration'][cam]['camera_intrinsic'][i][j]
                      for i, j in ((0, 0), (0, 2), (1, 2)))
@@ -240,7 +285,8 @@ def test_depth_maps_agree_with_lidar(nusc, demo, meta):
         u = np.round(xyz[keep, 0] / xyz[keep, 2] * f + cx).astype(int)
         v = np.round(xyz[keep, 1] / xyz[keep, 2] * f + cy).astype(int)
         inside = (u >= 0) & (u < 1600) & (v >= 0) & (v < 900)
-        depth = cv2.imread(osp.join(demo, info['depth_filename']), cv2.IMREAD_UNCHANGED)
+        depth = cv2.imread(
+            osp.join(demo, info['depth_filename']), cv2.IMREAD_UNCHANGED)
         got, want = depth[v[inside], u[inside]] / 1000.0, xyz[keep, 2][inside]
         assert inside.sum() > 1000
         close = np.abs(got - want) < 0.05 + 0.003 * want
@@ -252,7 +298,8 @@ def _digest(root: str) -> dict:
     for path in sorted(glob.glob(osp.join(root, '**', '*'), recursive=True)):
         if osp.isfile(path):
             with open(path, 'rb') as f:
-                out[osp.relpath(path, root)] = hashlib.sha1(f.read()).hexdigest()
+                out[osp.relpath(path,
+                                root)] = hashlib.sha1(f.read()).hexdigest()
     return out
 
 
@@ -269,7 +316,8 @@ def test_deterministic_and_replaces_a_previous_demo(tmp_path, demo):
 def test_seed_changes_the_traffic():
     a, b = build_world(0), build_world(1)
     assert [x['s0'] for x in a['agents']] != [x['s0'] for x in b['agents']]
-    assert [x['speed'] for x in a['agents']] == [x['speed'] for x in b['agents']]
+    assert [x['speed']
+            for x in a['agents']] == [x['speed'] for x in b['agents']]
     assert build_world(0) == a
 
 
@@ -279,4 +327,6 @@ def test_refuses_a_foreign_folder_and_bad_arguments(tmp_path):
         demo_tool.main(['--out', str(tmp_path), '--quiet'])
     assert os.listdir(tmp_path) == ['notes.txt']
     with pytest.raises(ValueError, match='--num-frames'):
-        demo_tool.main(['--out', str(tmp_path / 'new'), '--num-frames', '1', '--quiet'])
+        demo_tool.main(
+            ['--out',
+             str(tmp_path / 'new'), '--num-frames', '1', '--quiet'])

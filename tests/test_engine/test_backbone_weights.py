@@ -36,7 +36,8 @@ def nus_cfg() -> Config:
 
 def test_finds_the_backbone_key_of_the_nuscenes_config(nus_cfg):
     assert torchvision_checkpoints(nus_cfg.model) == [
-        (KEY, 'torchvision://resnet50')]
+        (KEY, 'torchvision://resnet50')
+    ]
 
 
 def test_finds_list_init_cfgs_and_legacy_pretrained():
@@ -49,7 +50,8 @@ def test_finds_list_init_cfgs_and_legacy_pretrained():
         c=dict(init_cfg=dict(type='Pretrained', checkpoint='/x/r50.pth')))
     assert torchvision_checkpoints(model) == [
         ('model.a.init_cfg.1.checkpoint', 'modelzoo://resnet18'),
-        ('model.b.pretrained', 'torchvision://resnet101')]
+        ('model.b.pretrained', 'torchvision://resnet101')
+    ]
 
 
 def test_advice_names_the_key_the_file_and_the_gpu_setup(nus_cfg):
@@ -80,14 +82,19 @@ def test_the_demo_config_needs_no_torchvision():
     assert torchvision_weights_problem(cfg, DEMO_CONFIG, _unavailable) is None
 
 
-@pytest.mark.skipif(not TORCHVISION_MISSING,
-                    reason='torchvision loads here (GPU set-up)')
+@pytest.mark.skipif(
+    not TORCHVISION_MISSING, reason='torchvision loads here (GPU set-up)')
 def test_train_fails_before_building_the_runner(tmp_path):
     work_dir = tmp_path / 'work'
-    proc = subprocess.run(
-        [sys.executable, osp.join(ROOT, 'tools', 'train.py'), NUS_CONFIG,
-         '--work-dir', str(work_dir)],
-        capture_output=True, text=True, cwd=ROOT, timeout=600)
+    proc = subprocess.run([
+        sys.executable,
+        osp.join(ROOT, 'tools', 'train.py'), NUS_CONFIG, '--work-dir',
+        str(work_dir)
+    ],
+                          capture_output=True,
+                          text=True,
+                          cwd=ROOT,
+                          timeout=600)
     assert proc.returncode == 1, proc.stderr[-2000:]
     assert f'--cfg-options {KEY}=/path/to/resnet50-0676ba61.pth' in \
         proc.stderr

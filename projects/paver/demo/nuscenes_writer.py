@@ -384,8 +384,8 @@ def generate_demo_scene(out: str,
         frame.update(
             lidar_path=name,
             num_points=len(points),
-            num_points_within_2m=int((np.linalg.norm(points[:, :3], axis=1)
-                                      < 2.0).sum()))
+            num_points_within_2m=int(
+                (np.linalg.norm(points[:, :3], axis=1) < 2.0).sum()))
         num_lidar = np.bincount(kind[kind >= 0], minlength=len(agents))
         # Cameras
         for cam in VAD_CAMERA_ORDER:
@@ -437,8 +437,8 @@ def generate_demo_scene(out: str,
                     width=width,
                     filename=filename,
                     prev=prev_sd[channel],
-                    next=tok('sd', channel, k + 1) if k +
-                    1 < num_frames else ''))
+                    next=tok('sd', channel, k +
+                             1) if k + 1 < num_frames else ''))
             prev_sd[channel] = sd_tok
         tb['sample'].append(
             dict(
@@ -530,9 +530,9 @@ def generate_demo_scene(out: str,
             first_sample_token=tok('sample', 0),
             last_sample_token=tok('sample', num_frames - 1),
             name=SCENE_NAME,
-            description=
-            f'PAVER synthetic demo, seed {seed}: ego accelerating on a '
-            'curved road past parked and moving traffic')
+            description=(f'PAVER synthetic demo, seed {seed}: ego '
+                         'accelerating on a curved road past parked and '
+                         'moving traffic'))
     ]
     for name, rows in tb.items():
         _dump(osp.join(out, version, f'{name}.json'), rows)
@@ -575,8 +575,7 @@ def generate_demo_scene(out: str,
                     for n, c in zip(GROUND_N.tolist(), GROUND_C.tolist())]),
         scene_to_global=_lst(g_s),
         calibration={
-            ch:
-            dict(
+            ch: dict(
                 cs,
                 sensor2ego=_lst(calib_pose(cs['translation'], cs['rotation'])),
                 time_offset_us=CAM_CALIB[ch][3] if ch in CAM_CALIB else 0)

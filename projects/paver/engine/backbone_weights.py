@@ -90,8 +90,8 @@ def _weights_url(checkpoint: str) -> Optional[str]:
 def torchvision_weights_problem(
         cfg: Mapping,
         config_path: Optional[str] = None,
-        probe: Callable[[], Optional[str]] = torchvision_error
-) -> Optional[str]:
+        probe: Callable[[],
+                        Optional[str]] = torchvision_error) -> Optional[str]:
     """Advice when ``cfg`` needs torchvision's weights and cannot get them.
 
     Args:
