@@ -14,6 +14,13 @@ VAD_CAMERA_ORDER: Tuple[str, ...] = ('CAM_FRONT', 'CAM_FRONT_RIGHT',
                                      'CAM_FRONT_LEFT', 'CAM_BACK',
                                      'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
 
+#: Bench2DriveZoo's camera order (``CAMERAS`` of its
+#: ``mmcv/datasets/prepare_B2D.py``; its datasets iterate ``info['sensors']``
+#: in this order). Front-left comes before front-right, unlike VAD's order.
+B2D_CAMERA_ORDER: Tuple[str, ...] = ('CAM_FRONT', 'CAM_FRONT_LEFT',
+                                     'CAM_FRONT_RIGHT', 'CAM_BACK',
+                                     'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
+
 #: Evidence map codes, uint8 (docs/method.md, section 3).
 UNKNOWN: int = 0
 FREE: int = 1
