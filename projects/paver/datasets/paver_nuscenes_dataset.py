@@ -11,6 +11,7 @@ from pyquaternion import Quaternion
 
 from mmdet3d.registry import DATASETS
 from projects.paver.structures import VAD_CAMERA_ORDER
+from .samplers import split_epoch_index
 
 SPEED_SOURCES = ('can_bus', 'ego_pose', 'default')
 
@@ -363,13 +364,18 @@ class PaverNuScenesDataset(BaseDataset):
 
     # ------------------------------------------------------------------ get
     def get_data_info(self, idx: int) -> dict:
-        """Sample ``idx`` with the list-form keys the transforms read.
+        """Sample ``idx`` with the list-form keys the transforms read, and
+        ``epoch`` (int): the training epoch when ``idx`` comes from
+        :class:`PaverEpochSampler` (``epoch * len(self) + i``), else 0.
 
         Raises:
             FileNotFoundError: With ``check_files``, when the sweep or an image
                 is missing; the message names the file and the sample token.
         """
+        # PaverEpochSampler encodes the epoch in the index.
+        epoch, idx = split_epoch_index(idx, len(self))
         info = super().get_data_info(idx)
+        info['epoch'] = epoch
         paths = [('LiDAR sweep', info['lidar_path'])] + [
             (f'{cam} image', cam_info['img_path'])
             for cam, cam_info in info['images'].items()
