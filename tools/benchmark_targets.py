@@ -18,6 +18,8 @@ Usage (from the project root)::
 
     .venv/bin/python tools/benchmark_targets.py [--repeats 300] [--cpu 0]
 
+The two grids are the VAD-Tiny and VAD-Base model configs' ``bev_grid``.
+
 Goals (issue 3): evidence map <= 2 ms at 100 x 100 and <= 5 ms at 200 x 200
 on one core, >= 50x the numpy baseline.
 """
@@ -37,16 +39,27 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
-from typing import Callable, Dict, Sequence, Tuple  # noqa: E402
+from typing import Callable, Dict, Optional, Tuple  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
+from projects.paver.ops.return_rules import ReturnRules  # noqa: E402
+from projects.paver.structures import BEVGrid  # noqa: E402
 
-PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+ROOT = osp.dirname(osp.dirname(osp.abspath(__file__)))
 DEFAULT_DATA = osp.join(ROOT, '..', 'shared', 'data', 'nuscenes_demo')
+MODEL_CONFIGS = tuple(
+    osp.join(ROOT, 'configs', 'paver', '_base_', 'models', f'{name}.py')
+    for name in ('paver_vad-tiny', 'paver_vad-base'))
+
+
+def config_grid(path: str) -> BEVGrid:
+    """The ``bev_grid`` a model config states."""
+    from mmengine.config import Config
+    cfg = Config.fromfile(path)
+    if 'bev_grid' not in cfg:
+        raise KeyError(f'{path} defines no bev_grid')
+    return BEVGrid.build(dict(cfg.bev_grid))
 
 
 def load_sweep(data_dir: str) -> Tuple[np.ndarray, dict]:
@@ -54,7 +67,8 @@ def load_sweep(data_dir: str) -> Tuple[np.ndarray, dict]:
     paths = glob.glob(osp.join(data_dir, '*LIDAR_TOP*.pcd.bin'))
     infos = glob.glob(osp.join(data_dir, '*.pkl'))
     if len(paths) != 1 or not infos:
-        raise FileNotFoundError(f'{data_dir}: expected one *LIDAR_TOP*.pcd.bin '
+        raise FileNotFoundError(f'{data_dir}: expected one '
+                                '*LIDAR_TOP*.pcd.bin '
                                 f'and an info .pkl, found {paths}, {infos}')
     with open(infos[0], 'rb') as f:
         info = pickle.load(f)['data_list'][0]
@@ -73,19 +87,16 @@ def _numpy_envelope(lowest: np.ndarray, cell: float,
         pad = np.pad(g, 1, constant_values=np.inf)
         new = g
         for dr, dc, cost in steps:
-            shifted = pad[1 + dr:1 + dr + g.shape[0], 1 + dc:1 + dc + g.shape[1]]
+            shifted = pad[1 + dr:1 + dr + g.shape[0],
+                          1 + dc:1 + dc + g.shape[1]]
             new = np.minimum(new, shifted + cost)
         if np.array_equal(new, g):
             return g
         g = new
 
 
-def numpy_evidence_map(points: np.ndarray, bev_hw: Sequence[int],
-                       min_range: float = 2.0,
-                       self_box=(-1.0, -1.8, 1.0, 2.7),
-                       obstacle_height: float = 0.3, max_height: float = 2.0,
-                       ground_cell: float = 1.0, ground_max_slope: float = 0.06,
-                       ground_margin: float = 10.0,
+def numpy_evidence_map(points: np.ndarray, grid: BEVGrid,
+                       rules: Optional[ReturnRules] = None,
                        clip_to_grid: bool = True,
                        chunk: int = 2_000_000) -> np.ndarray:
     """Same rules as ``build_evidence_map``; rays by sampling (baseline).
@@ -94,9 +105,14 @@ def numpy_evidence_map(points: np.ndarray, bev_hw: Sequence[int],
     outside the grid (the literal baseline); True stops where the ray leaves
     the grid (a stronger baseline).
     """
-    h, w = bev_hw
-    x_min, y_min, _, x_max, y_max, _ = PCR
+    rules = ReturnRules() if rules is None else rules
+    h, w = grid.bev_hw
+    x_min, x_max, y_min, y_max = grid.extent
     dx, dy = (x_max - x_min) / w, (y_max - y_min) / h
+    min_range, self_box = rules.min_range, rules.self_box
+    obstacle_height, max_height = rules.obstacle_height, rules.max_height
+    ground_cell, ground_margin = rules.ground_cell, rules.ground_margin
+    ground_max_slope = rules.ground_max_slope
     p = points[:, :3].astype(np.float64)
     finite = np.isfinite(p).all(1)
     p = np.where(finite[:, None], p, 0.0)
@@ -177,22 +193,22 @@ def median_ms(fn: Callable[[], object], repeats: int,
 
 
 _COLD = r'''
-import json, sys, time
+import json, time
 import numpy as np
-sys.path.insert(0, {root!r})
 t0 = time.perf_counter()
 from projects.paver.ops.evidence_map import build_evidence_map
 t1 = time.perf_counter()
 pts = np.fromfile({path!r}, np.float32).reshape(-1, 5)
-build_evidence_map(pts, {pcr!r}, (100, 100))
+build_evidence_map(pts, {grid!r})
 t2 = time.perf_counter()
-build_evidence_map(pts, {pcr!r}, (100, 100))
+build_evidence_map(pts, {grid!r})
 t3 = time.perf_counter()
 print(json.dumps(dict(import_s=t1 - t0, first_s=t2 - t1, second_s=t3 - t2)))
 '''
 
 
-def cold_jit_cost(sweep_path: str, cache_dir: str = None) -> dict:
+def cold_jit_cost(sweep_path: str, grid: BEVGrid,
+                  cache_dir: str = None) -> dict:
     """First-call cost in a fresh interpreter (empty cache unless given)."""
     env = dict(os.environ)
     tmp = None
@@ -200,9 +216,10 @@ def cold_jit_cost(sweep_path: str, cache_dir: str = None) -> dict:
         tmp = tempfile.mkdtemp(prefix='paver_numba_cache_')
         cache_dir = tmp
     env['NUMBA_CACHE_DIR'] = cache_dir
-    code = _COLD.format(root=ROOT, path=sweep_path, pcr=PCR)
+    code = _COLD.format(path=sweep_path, grid=grid.to_dict())
+    # The child imports the installed package (cwd: the project root).
     out = subprocess.run([sys.executable, '-c', code], env=env, check=True,
-                         capture_output=True, text=True)
+                         capture_output=True, text=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -228,15 +245,16 @@ def main() -> None:
     sweep, info = load_sweep(args.data_dir)
     sweep_path = glob.glob(osp.join(args.data_dir, '*LIDAR_TOP*.pcd.bin'))[0]
 
-    cold = None if args.skip_cold else cold_jit_cost(sweep_path)
+    grids = [config_grid(p) for p in MODEL_CONFIGS]
+    cold = None if args.skip_cold else cold_jit_cost(sweep_path, grids[0])
     t0 = time.perf_counter()
     from projects.paver.ops.evidence_map import build_evidence_map
     t_import = time.perf_counter() - t0
     t0 = time.perf_counter()
-    build_evidence_map(sweep, PCR, (100, 100))
+    build_evidence_map(sweep, grids[0])
     t_first = time.perf_counter() - t0
 
-    import projects.paver  # noqa: F401  (registers the transforms)
+    import projects.paver.datasets  # noqa: F401  (registers the transforms)
     from projects.paver.datasets.transforms import (ActionSampler,
                                                     LidarEvidenceTransform,
                                                     PaverActionTargets)
@@ -245,20 +263,20 @@ def main() -> None:
     points = LiDARPoints(torch.from_numpy(sweep), points_dim=5)
 
     rows = []
-    for hw in ((100, 100), (200, 200)):
-        kernel = median_ms(lambda: build_evidence_map(sweep, PCR, hw),
+    for grid in grids:
+        kernel = median_ms(lambda: build_evidence_map(sweep, grid),
                            args.repeats, args.warmup)
-        base = median_ms(lambda: numpy_evidence_map(sweep, hw),
+        base = median_ms(lambda: numpy_evidence_map(sweep, grid),
                          args.baseline_repeats, 1)
         full = median_ms(
-            lambda: numpy_evidence_map(sweep, hw, clip_to_grid=False),
+            lambda: numpy_evidence_map(sweep, grid, clip_to_grid=False),
             args.baseline_repeats, 1)
-        exact = build_evidence_map(sweep, PCR, hw)
-        agree = float((numpy_evidence_map(sweep, hw) == exact).mean())
+        exact = build_evidence_map(sweep, grid)
+        agree = float((numpy_evidence_map(sweep, grid) == exact).mean())
         steps = [
-            LidarEvidenceTransform(bev_hw=hw),
+            LidarEvidenceTransform(bev_grid=grid),
             ActionSampler(),
-            PaverActionTargets()
+            PaverActionTargets(bev_grid=grid)
         ]
 
         def target_step():
@@ -271,7 +289,7 @@ def main() -> None:
             return results
 
         step = median_ms(target_step, args.repeats, args.warmup)
-        rows.append((hw, kernel, base, agree, step, full))
+        rows.append((grid.bev_hw, kernel, base, agree, step, full))
 
     print(f'# PAVER target benchmark: {len(sweep)} points, single thread '
           f'({where}), numba threads 1, load average '
@@ -279,7 +297,8 @@ def main() -> None:
     print(f'# {args.repeats} repeats (baseline {args.baseline_repeats}) after '
           f'{args.warmup} warm-up calls; milliseconds: wall median [p10, '
           f'p90] / thread-CPU median')
-    print('| step | 100 x 100 | 200 x 200 | goal |')
+    print('| step | ' + ' | '.join(f'{r[0][0]} x {r[0][1]}' for r in rows) +
+          ' | goal |')
     print('|---|---|---|---|')
 
     def fmt(d):
