@@ -8,15 +8,13 @@ Multi-GPU / multi-node: ``tools/dist_test.sh CONFIG CHECKPOINT GPUS``.
 import argparse
 import os
 import os.path as osp
-import sys
 
 from mmengine.config import DictAction
 from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
-sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-sys.path.insert(0, osp.dirname(osp.abspath(__file__)))
-from train import load_cfg  # noqa: E402
+# Python puts the script's folder (tools/) first on the import path.
+from train import load_cfg
 
 
 def parse_args() -> argparse.Namespace:

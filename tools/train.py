@@ -10,7 +10,6 @@ import argparse
 import logging
 import os
 import os.path as osp
-import sys
 from typing import Optional
 
 import torch
@@ -20,11 +19,9 @@ from mmengine.logging import print_log
 from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
-# Run from a checkout without installing: make `projects.paver` importable.
-sys.path.insert(0, osp.dirname(osp.dirname(osp.abspath(__file__))))
-from projects.paver.engine import allow_runner_checkpoints  # noqa: E402
 from projects.paver.engine.backbone_weights import \
-    torchvision_weights_problem  # noqa: E402
+    torchvision_weights_problem
+from projects.paver.transfer import allow_runner_checkpoints
 
 
 def parse_args() -> argparse.Namespace:

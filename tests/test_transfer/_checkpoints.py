@@ -1,7 +1,7 @@
 """Synthetic PAVER checkpoints for the export/inspect/loader tests.
 
-The encoder tensors follow ``transfer_keys.expected_keys`` of a target (the
-real VAD-Tiny/Base shapes), filled with seeded noise; the file has the
+The encoder tensors follow ``expected_keys`` of a target's spec (the real
+VAD-Tiny/Base shapes), filled with seeded noise; the file has the
 mmengine Runner layout (``meta``, ``state_dict`` with DDP's ``module.``
 prefix, ``optimizer``, ``param_schedulers``, ``message_hub``).
 """
@@ -10,7 +10,7 @@ from typing import Dict, Optional
 
 import torch
 
-from projects.paver.models import transfer_keys as tk
+from projects.paver.transfer import TARGETS, expected_keys
 
 # A few tensors of the 10K PAVER head: never part of an export.
 PAVER_HEAD = OrderedDict([
@@ -31,7 +31,7 @@ def encoder_state_dict(target: str, seed: int = 0) -> 'OrderedDict':
     at their defaults, so a skipped buffer would show)."""
     g = torch.Generator().manual_seed(seed)
     out = OrderedDict()
-    for k, shape in tk.expected_keys(tk.TARGETS[target]).items():
+    for k, shape in expected_keys(TARGETS[target].spec).items():
         if k.endswith('num_batches_tracked'):
             out[k] = torch.tensor(1000 + seed, dtype=torch.long)
         elif k.endswith('running_var'):
@@ -42,7 +42,8 @@ def encoder_state_dict(target: str, seed: int = 0) -> 'OrderedDict':
 
 
 def paver_checkpoint(state_dict: Dict[str, torch.Tensor],
-                     with_head: bool = True, ddp: bool = True,
+                     with_head: bool = True,
+                     ddp: bool = True,
                      meta: Optional[dict] = None) -> dict:
     """mmengine Runner layout around ``state_dict`` (+ PAVER head)."""
     from mmengine.logging import MessageHub
@@ -56,27 +57,16 @@ def paver_checkpoint(state_dict: Dict[str, torch.Tensor],
     hub = MessageHub.get_instance('paver_test_export')
     hub.update_scalar('train/loss', 0.5)
     return dict(
-        meta=dict(epoch=2, iter=3518,
-                  experiment_name=f'{CONFIG_STEM}_20250101_120000',
-                  cfg=CFG_TEXT, seed=0, **(meta or {})),
+        meta=dict(
+            epoch=2,
+            iter=3518,
+            experiment_name=f'{CONFIG_STEM}_20250101_120000',
+            cfg=CFG_TEXT,
+            seed=0,
+            **(meta or {})),
         state_dict=sd,
-        optimizer=dict(state={0: dict(step=torch.tensor(3.0))},
-                       param_groups=[dict(lr=5e-5, params=[0])]),
+        optimizer=dict(
+            state={0: dict(step=torch.tensor(3.0))},
+            param_groups=[dict(lr=5e-5, params=[0])]),
         param_schedulers=[dict(last_epoch=2)],
         message_hub=hub.state_dict())
-
-
-def load_tool(name: str):
-    """Import ``tools/{name}.py`` (tools/ is not a package)."""
-    import importlib.util
-    import os.path as osp
-    import sys
-    root = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-    mod_name = f'paver_tool_{name}'
-    if mod_name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(
-            mod_name, osp.join(root, 'tools', f'{name}.py'))
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[mod_name] = module
-        spec.loader.exec_module(module)
-    return sys.modules[mod_name]

@@ -1,5 +1,6 @@
 """The transferable state_dict of the VAD-Tiny and VAD-Base model configs
-has exactly VAD's key names and shapes (spec section 7)."""
+has exactly VAD's key names and shapes (docs/method.md, section 7), and so
+do the transfer package's targets."""
 import os.path as osp
 
 import pytest
@@ -10,7 +11,7 @@ from mmdet3d.registry import MODELS
 from mmdet3d.utils import register_all_modules
 
 register_all_modules(init_default_scope=True)
-import projects.paver  # noqa: E402,F401
+import projects.paver.models  # noqa: E402,F401
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.dirname(
     osp.abspath(__file__)))))
@@ -115,6 +116,19 @@ EXPECTED = {
     'paver_vad-base.py': dict(
         fpn=([512, 1024, 2048], 4), bev=(200, 200, 6, 4)),
 }
+
+
+@pytest.mark.parametrize('name', sorted(EXPECTED))
+def test_transfer_target_keys_equal_the_keys_written_out_here(name):
+    """The package derives its keys from a spec; these are written out
+    from VAD's module structure independently."""
+    from projects.paver.transfer import TARGETS
+    exp = EXPECTED[name]
+    expected = resnet50_keys()
+    expected.update(fpn_keys(*exp['fpn']))
+    expected.update(bev_keys(*exp['bev']))
+    target = TARGETS[name[len('paver_'):-len('.py')]]
+    assert dict(target.expected_keys()) == expected
 
 
 @pytest.mark.parametrize('name', sorted(EXPECTED))

@@ -12,9 +12,11 @@ from mmdet3d.registry import MODELS
 from mmdet3d.utils import register_all_modules
 
 register_all_modules(init_default_scope=True)
-from projects.paver.models import transfer_keys as tk  # noqa: E402
+import projects.paver.models  # noqa: E402,F401
 from projects.paver.models.initializers import (  # noqa: E402
     PaverPretrainedInit, load_encoder_weights)
+from projects.paver.transfer import (  # noqa: E402
+    ENCODER_LAYERS, is_transferable)
 
 IMG_HW = (64, 96)
 
@@ -33,7 +35,7 @@ def _build(cfg, seed, init_cfg=None):
 def source(small_model_cfg, tmp_path_factory):
     """A reduced-size PAVER model, BN statistics moved off their defaults,
     saved as a DDP mmengine checkpoint (with head, optimizer, hub)."""
-    from tests.test_tools._checkpoints import paver_checkpoint
+    from tests.test_transfer._checkpoints import paver_checkpoint
     model = _build(small_model_cfg, seed=0)
     g = torch.Generator().manual_seed(0)
     with torch.no_grad():
@@ -56,7 +58,7 @@ def _bev(model, make_metas):
 
 def _encoder_equal(a, b, keys=None):
     sa, sb = a.state_dict(), b.state_dict()
-    keys = keys or [k for k in sa if tk.is_transferable(k)]
+    keys = keys or [k for k in sa if is_transferable(k)]
     return [k for k in keys if not torch.equal(sa[k], sb[k])]
 
 
@@ -97,7 +99,7 @@ def test_downstream_model_gets_the_encoder_and_identical_bev(
                            src.paver_head.mask_token)
     torch.testing.assert_close(_bev(down, make_metas), _bev(src, make_metas),
                                rtol=0, atol=0)
-    n_enc = sum(1 for k in src.state_dict() if tk.is_transferable(k))
+    n_enc = sum(1 for k in src.state_dict() if is_transferable(k))
     n_head = sum(1 for k in src.state_dict() if k.startswith('paver_head.'))
     assert (f'{n_enc} loaded, 0 missing, 0 unexpected, 0 shape-mismatched '
             f'encoder tensors; {n_head} other tensors keep their own init'
@@ -138,7 +140,7 @@ def test_partial_encoder_fails_with_counts_or_loads_when_allowed(
         source, small_model_cfg, tmp_path):
     src, _ = source
     sd = OrderedDict(src.state_dict())
-    layer1 = tk.ENCODER_LAYERS + '1.'
+    layer1 = ENCODER_LAYERS + '1.'
     removed = [k for k in sd if k.startswith(layer1)]
     for k in removed:
         del sd[k]
@@ -147,7 +149,7 @@ def test_partial_encoder_fails_with_counts_or_loads_when_allowed(
     sd['img_neck.extra.weight'] = torch.zeros(3)
     partial = str(tmp_path / 'partial.pth')
     torch.save(dict(state_dict=sd), partial)
-    n_loaded = sum(1 for k in sd if tk.is_transferable(k)) - 2
+    n_loaded = sum(1 for k in sd if is_transferable(k)) - 2
     model = _build(small_model_cfg, seed=2)
     before = OrderedDict((k, v.clone()) for k, v in model.state_dict().items())
     with pytest.raises(RuntimeError) as err:
@@ -209,7 +211,7 @@ def test_mapping_loads_a_differently_named_layout(source, small_model_cfg,
     ssd, dsd = src.state_dict(), down.state_dict()
     renamed = {'img_backbone.': 'backbone.', 'img_neck.': 'neck.',
                'pts_bbox_head.': 'bev.'}
-    for k in (k for k in ssd if tk.is_transferable(k)):
+    for k in (k for k in ssd if is_transferable(k)):
         prefix = next(p for p in renamed if k.startswith(p))
         assert torch.equal(dsd[renamed[prefix] + k[len(prefix):]], ssd[k]), k
     g = torch.Generator().manual_seed(5)

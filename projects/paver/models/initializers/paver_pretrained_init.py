@@ -11,7 +11,8 @@ from mmengine.model import is_model_wrapper
 from mmengine.model.weight_init import update_init_info
 from mmengine.registry import WEIGHT_INITIALIZERS
 
-from .. import transfer_keys as tk
+from ...transfer import (checkpoint_kind, compare, format_problems,
+                         is_transferable, read_checkpoint)
 
 Mapping_ = Union[Mapping[str, str], Sequence[Tuple[str, str]]]
 
@@ -37,18 +38,12 @@ def _rename(key: str, pairs: Sequence[Tuple[str, str]]) -> str:
     return key
 
 
-def _describe(entries, limit: int = 10) -> str:
-    shown = []
-    for key, info in entries[:limit]:
-        if isinstance(info, tuple) and len(info) == 2 and isinstance(
-                info[0], tuple):
-            shown.append(f'  {key}: checkpoint {list(info[0])}, model '
-                         f'{list(info[1])}')
-        else:
-            shown.append(f'  {key}: {list(info)}')
-    if len(entries) > limit:
-        shown.append(f'  ... and {len(entries) - limit} more')
-    return '\n'.join(shown)
+# Headers of the problem list: the module is what is expected.
+_TITLES = {
+    'missing': 'missing (in model, not in checkpoint)',
+    'unexpected': 'unexpected (in checkpoint, not in model)',
+    'mismatched': 'shape-mismatched',
+}
 
 
 def load_encoder_weights(module: nn.Module,
@@ -61,8 +56,8 @@ def load_encoder_weights(module: nn.Module,
                          logger: str = 'current') -> Dict[str, object]:
     """Copy the encoder sub-tree of a checkpoint into ``module``.
 
-    Only the transferable keys of SPEC section 7 (see
-    :mod:`projects.paver.models.transfer_keys`) are read, so the PAVER head
+    Only the transferable keys (see
+    :mod:`projects.paver.transfer.key_schema`) are read, so the PAVER head
     of a full pretraining checkpoint is never loaded. Names are then:
 
     1. restricted to ``prefix`` and stripped of it (mmengine's ``Pretrained``
@@ -104,14 +99,12 @@ def load_encoder_weights(module: nn.Module,
     if is_model_wrapper(module):
         module = module.module
     pairs = _pairs(mapping)
-    ckpt, state_dict = tk.read_checkpoint(checkpoint,
-                                          map_location=map_location)
-    kind = tk.checkpoint_kind(ckpt, state_dict)
+    ckpt, state_dict = read_checkpoint(checkpoint, map_location=map_location)
+    kind = checkpoint_kind(ckpt, state_dict)
     encoder = OrderedDict(
-        (k, v) for k, v in state_dict.items() if tk.is_transferable(k))
+        (k, v) for k, v in state_dict.items() if is_transferable(k))
     if prefix:
-        encoder = OrderedDict((k[len(prefix):], v)
-                              for k, v in encoder.items()
+        encoder = OrderedDict((k[len(prefix):], v) for k, v in encoder.items()
                               if k.startswith(prefix))
     source = OrderedDict((_rename(k, pairs), v) for k, v in encoder.items())
     if len(source) != len(encoder):
@@ -127,37 +120,34 @@ def load_encoder_weights(module: nn.Module,
         return (prefix or '') + name
 
     own = module.state_dict()
-    loaded, mismatched, unexpected = OrderedDict(), [], []
-    for k, v in source.items():
-        if k not in own:
-            unexpected.append((k, tuple(v.shape)))
-        elif tuple(own[k].shape) != tuple(v.shape):
-            mismatched.append((k, (tuple(v.shape), tuple(own[k].shape))))
-        else:
-            loaded[k] = v
-    missing = [(k, tuple(v.shape)) for k, v in own.items()
-               if k not in source and tk.is_transferable(to_source(k))]
-    num_fresh = sum(1 for k in own
-                    if k not in source and not tk.is_transferable(
-                        to_source(k)))
-    where = (f'{checkpoint}' + (f' (prefix {prefix!r})' if prefix else '')
-             + f' into {type(module).__name__}')
+    problems = compare(
+        OrderedDict((k, tuple(v.shape)) for k, v in source.items()),
+        OrderedDict((k, tuple(v.shape)) for k, v in own.items()))
+    loaded = OrderedDict((k, source[k]) for k, _ in problems['matched'])
+    unexpected, mismatched = problems['unexpected'], problems['mismatched']
+    # Module tensors the checkpoint lacks are missing only when they map
+    # back to an encoder key; the rest (decoders, heads) are fresh.
+    missing = [(k, s) for k, s in problems['missing']
+               if is_transferable(to_source(k))]
+    num_fresh = len(problems['missing']) - len(missing)
+    where = (f'{checkpoint}' + (f' (prefix {prefix!r})' if prefix else '') +
+             f' into {type(module).__name__}')
     summary = (f'PaverPretrained: {where}: {len(loaded)} loaded, '
                f'{len(missing)} missing, {len(unexpected)} unexpected, '
                f'{len(mismatched)} shape-mismatched encoder tensors; '
                f'{num_fresh} other tensors keep their own init')
-    details = '\n'.join(
-        f'{title}:\n{_describe(entries)}'
-        for title, entries in (('missing (in model, not in checkpoint)',
-                                missing),
-                               ('unexpected (in checkpoint, not in model)',
-                                unexpected),
-                               ('shape-mismatched', mismatched)) if entries)
+    details = format_problems(
+        dict(missing=missing, unexpected=unexpected, mismatched=mismatched),
+        limit=10,
+        titles=_TITLES,
+        found='checkpoint',
+        expected='model',
+        shape_prefix='')
     if not loaded:
         msg = (f'{summary}\nnothing of the encoder loads (checkpoint kind: '
-               f'{kind}, {len(encoder)} encoder tensors'
-               + (f' under {prefix!r}' if prefix else '') + ')'
-               + (f'\n{details}' if details else ''))
+               f'{kind}, {len(encoder)} encoder tensors' +
+               (f' under {prefix!r}' if prefix else '') + ')' +
+               (f'\n{details}' if details else ''))
         if not allow_empty:
             raise RuntimeError(msg)
         print_log(msg, logger=logger, level=30)
@@ -173,10 +163,14 @@ def load_encoder_weights(module: nn.Module,
             result = module.load_state_dict(loaded, strict=False)
         # Every key was checked above; anything left here is a bug.
         assert not result.unexpected_keys, result.unexpected_keys
-    return dict(checkpoint=checkpoint, kind=kind, loaded=list(loaded),
-                missing=[k for k, _ in missing],
-                unexpected=[k for k, _ in unexpected],
-                mismatched=[k for k, _ in mismatched], num_fresh=num_fresh)
+    return dict(
+        checkpoint=checkpoint,
+        kind=kind,
+        loaded=list(loaded),
+        missing=[k for k, _ in missing],
+        unexpected=[k for k, _ in unexpected],
+        mismatched=[k for k, _ in mismatched],
+        num_fresh=num_fresh)
 
 
 def _init_children_first(module: nn.Module) -> None:
@@ -191,8 +185,8 @@ def _init_children_first(module: nn.Module) -> None:
     for child in module.children():
         if is_model_wrapper(child) and not hasattr(child, 'init_weights'):
             child = child.module
-        if hasattr(child, 'init_weights') and not getattr(
-                child, 'is_init', False):
+        if hasattr(child,
+                   'init_weights') and not getattr(child, 'is_init', False):
             child.init_weights()
             if hasattr(child, '_params_init_info'):
                 update_init_info(
@@ -268,9 +262,13 @@ class PaverPretrainedInit:
         if self.init_children_first:
             _init_children_first(module)
         self.report = load_encoder_weights(
-            module, self.checkpoint, prefix=self.prefix,
-            mapping=self.mapping, map_location=self.map_location,
-            allow_partial=self.allow_partial, allow_empty=self.allow_empty)
+            module,
+            self.checkpoint,
+            prefix=self.prefix,
+            mapping=self.mapping,
+            map_location=self.map_location,
+            allow_partial=self.allow_partial,
+            allow_empty=self.allow_empty)
         if hasattr(module, '_params_init_info'):
             update_init_info(module, init_info=self._get_init_info())
 
