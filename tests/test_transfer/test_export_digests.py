@@ -28,7 +28,7 @@ from tests.test_transfer._checkpoints import (encoder_state_dict,
                                               paver_checkpoint)
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-with open(osp.join(osp.dirname(__file__), 'data', 'export_digests.json')) as f:
+with open(osp.join(osp.dirname(__file__), 'fixtures', 'export_digests.json')) as f:
     DIGESTS = json.load(f)
 
 
