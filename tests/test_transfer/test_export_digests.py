@@ -1,6 +1,6 @@
 """The export is byte-identical to the one before the transfer package.
 
-``data/export_digests.json`` holds the sha256 of every exported tensor as
+``fixtures/export_digests.json`` holds the sha256 of every exported tensor as
 ``tools/export_encoder.py`` wrote it at commit 88b2ff0 (the code path
 before ``projects.paver.transfer`` existed), for two seeded sources per
 target:
@@ -28,7 +28,8 @@ from tests.test_transfer._checkpoints import (encoder_state_dict,
                                               paver_checkpoint)
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-with open(osp.join(osp.dirname(__file__), 'fixtures', 'export_digests.json')) as f:
+with open(osp.join(osp.dirname(__file__), 'fixtures',
+                   'export_digests.json')) as f:
     DIGESTS = json.load(f)
 
 
