@@ -42,6 +42,7 @@ import time  # noqa: E402
 from typing import Callable, Dict, Optional, Tuple  # noqa: E402
 
 import numpy as np  # noqa: E402
+from terminaltables import GithubFlavoredMarkdownTable  # noqa: E402
 
 from projects.paver.ops.return_rules import ReturnRules  # noqa: E402
 from projects.paver.structures import BEVGrid  # noqa: E402
@@ -223,6 +224,44 @@ def cold_jit_cost(sweep_path: str, grid: BEVGrid,
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _fmt(d: Dict[str, float]) -> str:
+    return (f"{d['median']:.2f} [{d['p10']:.2f}, {d['p90']:.2f}] / "
+            f"{d['cpu']:.2f}")
+
+
+def _ratio(base: Dict[str, float], kernel: Dict[str, float]) -> str:
+    return (f"{base['median'] / kernel['median']:.0f}x / "
+            f"{base['cpu'] / kernel['cpu']:.0f}x")
+
+
+def results_table(rows: list) -> str:
+    """The results as a GitHub Markdown table, one column per grid.
+
+    Args:
+        rows (list[tuple]): Per grid ``(bev_hw, kernel, baseline, agree,
+            target_step, full_ray_baseline)``; timings are
+            :func:`median_ms` dicts, ``agree`` a share in [0, 1].
+    """
+    table = [
+        ['step'] + [f'{r[0][0]} x {r[0][1]}' for r in rows] + ['goal'],
+        ['evidence map, numba kernel'] + [_fmt(r[1]) for r in rows] +
+        ['<= 2 / <= 5 ms'],
+        ['numpy sampling baseline, rays clipped to the grid'] +
+        [_fmt(r[2]) for r in rows] + [''],
+        ['ratio clipped baseline / kernel (wall / CPU medians)'] +
+        [_ratio(r[2], r[1]) for r in rows] + ['>= 50x'],
+        ['numpy sampling baseline, full rays to every endpoint'] +
+        [_fmt(r[5]) for r in rows] + [''],
+        ['ratio full-ray baseline / kernel (wall / CPU medians)'] +
+        [_ratio(r[5], r[1]) for r in rows] + ['>= 50x'],
+        ['cells where the clipped baseline equals the exact map'] +
+        [f'{100 * r[3]:.2f} %' for r in rows] + [''],
+        ['whole target step (evidence + ActionSampler + PaverActionTargets)']
+        + [_fmt(r[4]) for r in rows] + [''],
+    ]
+    return GithubFlavoredMarkdownTable(table).table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--data-dir', default=DEFAULT_DATA)
@@ -297,33 +336,7 @@ def main() -> None:
     print(f'# {args.repeats} repeats (baseline {args.baseline_repeats}) after '
           f'{args.warmup} warm-up calls; milliseconds: wall median [p10, '
           f'p90] / thread-CPU median')
-    print('| step | ' + ' | '.join(f'{r[0][0]} x {r[0][1]}' for r in rows) +
-          ' | goal |')
-    print('|---|---|---|---|')
-
-    def fmt(d):
-        return (f"{d['median']:.2f} [{d['p10']:.2f}, {d['p90']:.2f}] / "
-                f"{d['cpu']:.2f}")
-
-    print('| evidence map, numba kernel | ' +
-          ' | '.join(fmt(r[1]) for r in rows) + ' | <= 2 / <= 5 ms |')
-    print('| numpy sampling baseline, rays clipped to the grid | ' +
-          ' | '.join(fmt(r[2]) for r in rows) + ' | |')
-    print('| ratio clipped baseline / kernel (wall / CPU medians) | ' +
-          ' | '.join(f"{r[2]['median'] / r[1]['median']:.0f}x / "
-                     f"{r[2]['cpu'] / r[1]['cpu']:.0f}x"
-                     for r in rows) + ' | >= 50x |')
-    print('| numpy sampling baseline, full rays to every endpoint | ' +
-          ' | '.join(fmt(r[5]) for r in rows) + ' | |')
-    print('| ratio full-ray baseline / kernel (wall / CPU medians) | ' +
-          ' | '.join(f"{r[5]['median'] / r[1]['median']:.0f}x / "
-                     f"{r[5]['cpu'] / r[1]['cpu']:.0f}x"
-                     for r in rows) + ' | >= 50x |')
-    print('| cells where the clipped baseline equals the exact map | ' +
-          ' | '.join(f'{100 * r[3]:.2f} %' for r in rows) + ' | |')
-    print('| whole target step (evidence + ActionSampler + '
-          'PaverActionTargets) | ' + ' | '.join(fmt(r[4]) for r in rows) +
-          ' | |')
+    print(results_table(rows))
     print(f'# first call in this process (numba cache on disk): '
           f'{1e3 * t_first:.1f} ms (import {1e3 * t_import:.0f} ms)')
     if cold is not None:
