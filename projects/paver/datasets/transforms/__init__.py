@@ -2,6 +2,7 @@
 from .action_sampler import ActionSampler
 from .lidar_evidence_transform import LidarEvidenceTransform
 from .paver_action_targets import PaverActionTargets
+from .paver_load_b2d_points import PaverLoadB2DPoints
 from .paver_load_multi_view_image_from_files import \
     PaverLoadMultiViewImageFromFiles
 from .paver_load_points_from_file import PaverLoadPointsFromFile
@@ -11,6 +12,7 @@ from .paver_pseudo_lidar_from_depth import PaverPseudoLidarFromDepth
 
 __all__ = [
     'ActionSampler', 'LidarEvidenceTransform', 'PaverActionTargets',
+    'PaverLoadB2DPoints',
     'PaverLoadMultiViewImageFromFiles', 'PaverLoadPointsFromFile',
     'PaverMultiViewScalePad', 'PaverPack3DInputs', 'PaverPseudoLidarFromDepth'
 ]

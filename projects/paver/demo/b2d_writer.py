@@ -1,0 +1,384 @@
+"""Write PAVER's built-in Bench2Drive demo clip: the demo scene recorded the
+way Bench2Drive records CARLA (command line: ``tools/create_b2d_demo_data.py``).
+
+:func:`generate_b2d_demo_clip` writes one clip (``CLIP``) of ``num_frames``
+frames at Bench2Drive's 10 Hz in its raw layout (Bench2Drive's
+``docs/anno.md``)::
+
+    <out>/v1/PaverDemo_Town00_Route0_Weather0/
+        anno/00000.json.gz               CARLA readings and poses, gzip JSON
+        camera/rgb_front/00000.jpg       (and rgb_front_left, ...), 1600 x 900
+        lidar/00000.laz                  LAS point format 0, laszip
+    <out>/b2d_demo_meta.json             ground truth for the tests
+
+The geometry is the nuScenes demo's (:mod:`.scene_layout`: the same road,
+ground, traffic and ego motion), ray-cast by the same LiDAR
+(:mod:`.lidar_raycast`) and cameras (:mod:`.camera_render`). What is new is
+the recording: Bench2Drive's rig (camera mounts, yaws and fields of view and
+the LiDAR mount of its ``tools/data_collect.py``) and CARLA's left-handed
+convention for everything written. The scene is right-handed; CARLA's world
+is its mirror image (y -> -y, :data:`~projects.paver.structures.carla_frames.
+LEFT2RIGHT`), so every pose is written as ``LEFT2RIGHT @ pose @ LEFT2RIGHT``
+in CARLA's conventions (``Transform.get_matrix()`` with pitch, roll, yaw in
+degrees; a sensor's own frame x forward, y right, z up; the compass
+``theta = yaw + pi/2``; box ``extent`` as half sizes), and the LiDAR points
+are written as the collector writes them: the sensor's points shifted by
+its mount into the left-handed ego frame. Nothing here writes a frame of
+the infos; the converter and the dataset must undo the mirror themselves.
+
+As in CARLA all sensors fire at the same instant (no trigger offsets) and
+rays without a return give no point. ``b2d_demo_meta.json`` records, in the
+right-handed scene, where the renderer put each annotated box centre in
+every camera, so the tests compare the converted infos against the
+renderer, not against the conversion.
+
+numpy, OpenCV, pyquaternion and laspy (with the lazrs backend) only.
+"""
+import gzip
+import json
+import os
+import os.path as osp
+import shutil
+import time
+from typing import Dict, List, Tuple
+
+import cv2
+import numpy as np
+
+from ..dataset_converters.b2d_converter import B2D_CAMERA_FOLDERS
+from ..structures.carla_frames import (CAMERA_TO_UE4,
+                                       INFO_LIDAR_TO_RIGHT_HANDED, LEFT2RIGHT,
+                                       carla_intrinsic, carla_matrix)
+from ..structures.conventions import B2D_CAMERA_ORDER
+from .camera_render import IMG_H, IMG_W, render_camera
+from .lidar_raycast import lidar_sweep
+from .scene_layout import (HIT_NONE, KAPPA, agent_state, box_set, build_world,
+                           ego_motion, ego_pose, make_pose, road_point, rot_z,
+                           scene_to_global)
+
+__all__ = ['generate_b2d_demo_clip', 'CLIP', 'META_FILE']
+
+CLIP = 'v1/PaverDemo_Town00_Route0_Weather0'
+META_FILE = 'b2d_demo_meta.json'
+FRAME_RATE = 10.0  # Hz, Bench2Drive's recording rate
+JPEG_QUALITY = 20  # Bench2Drive's (docs/anno.md)
+# Bench2Drive's rig (tools/data_collect.py), CARLA ego frame (x forward,
+# y right, z up): location (m), yaw (deg, clockwise seen from above), fov.
+CAMERA_RIG = {
+    'CAM_FRONT': ((0.80, 0.0, 1.60), 0.0, 70.0),
+    'CAM_FRONT_LEFT': ((0.27, -0.55, 1.60), -55.0, 70.0),
+    'CAM_FRONT_RIGHT': ((0.27, 0.55, 1.60), 55.0, 70.0),
+    'CAM_BACK': ((-2.0, 0.0, 1.60), 180.0, 110.0),
+    'CAM_BACK_LEFT': ((-0.32, -0.55, 1.60), -110.0, 70.0),
+    'CAM_BACK_RIGHT': ((-0.32, 0.55, 1.60), 110.0, 70.0),
+}
+LIDAR_MOUNT = (-0.39, 0.0, 1.84)
+EGO_ID, EGO_EXTENT = '1', (2.04, 0.925, 0.78)  # half l, w, h (m)
+BOX_RANGE = 50.0  # m; Bench2Drive's DIS_CAR_SAVE
+# Demo category -> (CARLA class, type_id, pose key of the anno file).
+CARLA_TYPES = {
+    'vehicle.car': ('vehicle', 'vehicle.lincoln.mkz_2020', 'world2vehicle'),
+    'vehicle.bus.rigid':
+    ('vehicle', 'vehicle.mitsubishi.fusorosa', 'world2vehicle'),
+    'vehicle.truck':
+    ('vehicle', 'vehicle.carlamotors.european_hgv', 'world2vehicle'),
+    'human.pedestrian.adult': ('walker', 'walker.pedestrian.0001',
+                               'world2ped'),
+    'movable_object.trafficcone':
+    ('traffic_sign', 'static.prop.constructioncone', 'world2sign'),
+    'movable_object.barrier':
+    ('traffic_sign', 'static.prop.streetbarrier', 'world2sign'),
+}
+LANE_FOLLOW = 4  # CARLA RoadOption.LANEFOLLOW
+
+
+def _lst(a: np.ndarray) -> list:
+    return np.asarray(a, np.float64).tolist()
+
+
+def _left(pose: np.ndarray) -> np.ndarray:
+    """A right-handed pose as CARLA writes it (its mirror image)."""
+    return LEFT2RIGHT @ pose @ LEFT2RIGHT
+
+
+def _carla_rotation(mat: np.ndarray) -> List[float]:
+    """(pitch, roll, yaw) degrees of a CARLA matrix (inverse of
+    :func:`carla_matrix`)."""
+    pitch = np.arcsin(np.clip(mat[2, 0], -1.0, 1.0))
+    roll = np.arctan2(-mat[2, 1], mat[2, 2])
+    yaw = np.arctan2(mat[1, 0], mat[0, 0])
+    return np.degrees([pitch, roll, yaw]).tolist()
+
+
+def _write_laz(path: str, points: np.ndarray) -> None:
+    """Points (N, 3) as Bench2Drive's collector stores them: LAS point
+    format 0, 1 mm scale, offsets at the minimum, laszip-compressed."""
+    import laspy
+    header = laspy.LasHeader(point_format=0)
+    header.offsets = points.min(axis=0)
+    header.scales = np.array([0.001, 0.001, 0.001])
+    with laspy.open(path, mode='w', header=header) as writer:
+        record = laspy.ScaleAwarePointRecord.zeros(len(points), header=header)
+        record.x, record.y, record.z = points[:, 0], points[:, 1], points[:, 2]
+        writer.write_points(record)
+
+
+def _prepare_out(out: str) -> None:
+    """Create ``out``; a previous demo clip there is replaced, any other
+    content is refused."""
+    if osp.isdir(out) and os.listdir(out):
+        if not osp.isfile(osp.join(out, META_FILE)):
+            raise FileExistsError(
+                f'--out {out} exists, is not empty and holds no {META_FILE}: '
+                'refusing to write the Bench2Drive demo into it')
+        shutil.rmtree(osp.join(out, CLIP), ignore_errors=True)
+    clip = osp.join(out, CLIP)
+    for sub in ['anno', 'lidar'] + [
+            osp.join('camera', B2D_CAMERA_FOLDERS[c]) for c in B2D_CAMERA_ORDER
+    ]:
+        os.makedirs(osp.join(clip, sub), exist_ok=True)
+
+
+def _box_entry(agent: dict, index: int, t: float, g_s: np.ndarray,
+               ego_location: np.ndarray, num_points: int) -> Tuple[dict,
+                                                                  np.ndarray]:
+    """The anno entry of one agent (CARLA, left-handed) and its right-handed
+    world centre (3,)."""
+    centre_s, yaw_s, vel_s = agent_state(agent, t)
+    w, length, h = agent['size']
+    box2world = g_s @ make_pose(rot_z(yaw_s), centre_s)  # right-handed
+    # A CARLA actor's origin is at the bottom of its box.
+    actor2world = _left(box2world @ make_pose(np.eye(3), (0.0, 0.0, -h / 2)))
+    centre = (LEFT2RIGHT @ box2world)[:3, 3]
+    corners = np.array([[sx * length / 2, sy * w / 2, sz * h / 2, 1.0]
+                        for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)])
+    heading = box2world[:3, 0]
+    cls, type_id, pose_key = CARLA_TYPES[agent['category']]
+    entry = {
+        'class': cls,
+        'id': str(100 + index),
+        'type_id': type_id,
+        'location': _lst(actor2world[:3, 3]),
+        'rotation': _carla_rotation(actor2world),
+        'bbx_loc': [0.0, 0.0, h / 2],
+        'center': _lst(centre),
+        'extent': [length / 2, w / 2, h / 2],
+        'world_cord': _lst((_left(box2world) @ corners.T).T[:, :3]),
+        'semantic_tags': [10 if cls == 'vehicle' else 4],
+        'num_points': int(num_points),
+        'distance': float(np.linalg.norm(actor2world[:3, 3] - ego_location)),
+        # CARLA's forward speed (projection of the velocity on the heading).
+        'speed': float((g_s[:3, :3] @ vel_s) @ heading),
+        pose_key: _lst(np.linalg.inv(actor2world)),
+    }
+    if cls == 'vehicle':
+        entry.update(state='dynamic', color='0,0,0', brake=0.0, light_state=0)
+    return entry, box2world[:3, 3]
+
+
+def generate_b2d_demo_clip(out: str,
+                           seed: int = 0,
+                           num_frames: int = 3,
+                           verbose: bool = True) -> dict:
+    """Write the Bench2Drive demo clip under ``out``; return its ground truth.
+
+    Args:
+        out (str): Output Bench2Drive root; a previous demo there is
+            replaced, any other non-empty folder is refused
+            (FileExistsError).
+        seed (int): Jitters object placement, sizes and colours (as the
+            nuScenes demo) and the LiDAR noise.
+        num_frames (int): Frames at 10 Hz, 2..40.
+        verbose (bool): Print progress.
+
+    Returns:
+        dict: The ground truth, also written to ``b2d_demo_meta.json``:
+        right-handed scene quantities (``ego2world``, the infos' expected
+        ``lidar2ego`` and ``cam2ego``, box centres) and, per frame, camera
+        and box, where the renderer put the box centre (``pixel`` (u, v),
+        ``depth`` m along the optical axis) and how many of its pixels are
+        visible.
+    """
+    if not 2 <= num_frames <= 40:
+        raise ValueError(f'num_frames must be in [2, 40], got {num_frames}')
+    start = time.time()
+    _prepare_out(out)
+    clip_dir = osp.join(out, CLIP)
+    world, g_s = build_world(seed), scene_to_global()
+    agents = world['agents']
+    rng = np.random.default_rng(seed + 2000)
+    cam2ego_raw = {
+        cam: carla_matrix(loc, (0.0, 0.0, yaw))
+        for cam, (loc, yaw, _) in CAMERA_RIG.items()
+    }
+    intrinsics = {
+        cam: carla_intrinsic(IMG_W, IMG_H, fov)
+        for cam, (_, _, fov) in CAMERA_RIG.items()
+    }
+    lidar2ego_raw = carla_matrix(LIDAR_MOUNT, (0.0, 0.0, 0.0))
+    # The right-handed frames the infos should end up with (the tests'
+    # reference): the mirror of the CARLA mount, LiDAR axes as nuScenes.
+    lidar2ego = _left(lidar2ego_raw) @ INFO_LIDAR_TO_RIGHT_HANDED
+    cam2ego = {
+        cam: LEFT2RIGHT @ m @ CAMERA_TO_UE4
+        for cam, m in cam2ego_raw.items()
+    }
+    frames = []
+    for k in range(num_frames):
+        t = k / FRAME_RATE
+        s_ego, speed, accel = ego_motion(t)
+        e_scene = ego_pose(t)
+        ego2world = g_s @ e_scene  # right-handed world = the scene's global
+        ego2world_raw = _left(ego2world)
+        ego_location = ego2world_raw[:3, 3]
+        ego_rotation = _carla_rotation(ego2world_raw)
+        # LiDAR: ray-cast in the right-handed scene, written left-handed.
+        lidar_scene = e_scene @ lidar2ego
+        points, kind = lidar_sweep(
+            lidar_scene, box_set(agents, world['statics'], t, lidar_scene),
+            rng)
+        hit = kind != HIT_NONE  # CARLA gives no point for a ray without one
+        to_raw_ego = LEFT2RIGHT @ lidar2ego
+        laz_points = points[hit, :3].astype(np.float64) @ to_raw_ego[:3, :3].T \
+            + to_raw_ego[:3, 3]
+        _write_laz(osp.join(clip_dir, 'lidar', f'{k:05d}.laz'), laz_points)
+        num_lidar = np.bincount(kind[kind >= 0], minlength=len(agents))
+        sensors = {}
+        cams_truth: Dict[str, dict] = {}
+        boxes_t = box_set(agents, world['statics'], t)
+        for cam in B2D_CAMERA_ORDER:
+            cam_scene = e_scene @ cam2ego[cam]
+            K = intrinsics[cam]
+            img, _, visible, _ = render_camera(cam_scene,
+                                               (K[0, 0], K[0, 2], K[1, 2]),
+                                               boxes_t, len(agents))
+            cv2.imwrite(
+                osp.join(clip_dir, 'camera', B2D_CAMERA_FOLDERS[cam],
+                         f'{k:05d}.jpg'), img,
+                [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+            cam2world_raw = ego2world_raw @ cam2ego_raw[cam]
+            sensors[cam] = dict(
+                location=_lst(cam2world_raw[:3, 3]),
+                rotation=_carla_rotation(cam2world_raw),
+                intrinsic=_lst(K),
+                world2cam=_lst(np.linalg.inv(cam2world_raw)),
+                cam2ego=_lst(cam2ego_raw[cam]),
+                fov=CAMERA_RIG[cam][2],
+                image_size_x=IMG_W,
+                image_size_y=IMG_H)
+            # Where the renderer put each box centre: the same pose and
+            # intrinsics it drew with, in the right-handed scene.
+            centres = np.array([agent_state(a, t)[0] for a in agents])
+            in_cam = (centres - cam_scene[:3, 3]) @ cam_scene[:3, :3]
+            with np.errstate(divide='ignore', invalid='ignore'):
+                uv = in_cam[:, :2] / in_cam[:, 2:3] * K[0, 0] + K[:2, 2]
+            cams_truth[cam] = dict(
+                pixel=_lst(uv), depth=_lst(in_cam[:, 2]),
+                visible=visible.astype(int).tolist())
+        lidar2world_raw = ego2world_raw @ lidar2ego_raw
+        sensors['LIDAR_TOP'] = dict(
+            location=_lst(lidar2world_raw[:3, 3]),
+            rotation=_carla_rotation(lidar2world_raw),
+            world2lidar=_lst(np.linalg.inv(lidar2world_raw)),
+            lidar2ego=_lst(lidar2ego_raw))
+        ego_box = {
+            'class': 'ego_vehicle',
+            'id': EGO_ID,
+            'type_id': 'vehicle.lincoln.mkz_2020',
+            'base_type': 'car',
+            'location': _lst(ego_location),
+            'rotation': ego_rotation,
+            'bbx_loc': [0.0, 0.0, EGO_EXTENT[2]],
+            'center': _lst((ego2world_raw @ [0, 0, EGO_EXTENT[2], 1])[:3]),
+            'extent': list(EGO_EXTENT),
+            'semantic_tags': [10],
+            'color': '0,0,0',
+            'speed': float(speed),
+            'brake': 0.0,
+            'world2ego': _lst(np.linalg.inv(ego2world_raw)),
+        }
+        bounding_boxes, box_truth = [ego_box], []
+        for i, agent in enumerate(agents):
+            entry, centre = _box_entry(agent, i, t, g_s, ego_location,
+                                       num_lidar[i])
+            if entry['distance'] > BOX_RANGE:
+                continue
+            bounding_boxes.append(entry)
+            box_truth.append(
+                dict(
+                    id=int(entry['id']),
+                    index=i,
+                    category=agent['category'],
+                    centre_world=_lst(centre),
+                    num_lidar_pts=int(num_lidar[i])))
+        near = g_s @ np.append(road_point(s_ego + 20.0, 0.0)[:2], [0, 1])
+        far = g_s @ np.append(road_point(s_ego + 50.0, 0.0)[:2], [0, 1])
+        yaw = np.radians(ego_rotation[2])
+        anno = {
+            'x': float(ego_location[0]),
+            'y': float(ego_location[1]),
+            'throttle': 0.5 if accel > 0 else 0.3,
+            'steer': float(np.arctan(KAPPA * 2.875)),
+            'brake': 0.0,
+            'reverse': False,
+            # CARLA's compass: the heading from north (-y), i.e. yaw + 90 deg.
+            'theta': float((yaw + np.pi / 2) % (2 * np.pi)),
+            'speed': float(speed),
+            'x_command_far': float(far[0]),
+            'y_command_far': float(-far[1]),
+            'command_far': LANE_FOLLOW,
+            'x_command_near': float(near[0]),
+            'y_command_near': float(-near[1]),
+            'command_near': LANE_FOLLOW,
+            'should_brake': 0,
+            'only_ap_brake': 0,
+            'x_target': float(near[0]),
+            'y_target': float(-near[1]),
+            'next_command': LANE_FOLLOW,
+            'weather': dict(cloudiness=10.0, precipitation=0.0,
+                            sun_altitude_angle=60.0),
+            # IMU in the left-handed ego frame: y (right) and the rotation
+            # (yaw clockwise) change sign against the right-handed scene.
+            'acceleration': [float(accel), -speed * speed * KAPPA, 9.81],
+            'angular_velocity': [0.0, 0.0, -speed * KAPPA],
+            'bounding_boxes': bounding_boxes,
+            'sensors': sensors,
+        }
+        with gzip.open(
+                osp.join(clip_dir, 'anno', f'{k:05d}.json.gz'),
+                'wt',
+                encoding='utf-8') as f:
+            json.dump(anno, f)
+        frames.append(
+            dict(
+                frame_idx=k,
+                t=t,
+                speed=float(speed),
+                ego2world=_lst(ego2world),
+                num_points=int(hit.sum()),
+                boxes=box_truth,
+                cameras=cams_truth))
+        if verbose:
+            print(f'frame {k + 1}/{num_frames}: {int(hit.sum())} points, '
+                  f'{len(box_truth)} boxes, {time.time() - start:.1f} s',
+                  flush=True)
+    meta = dict(
+        format='paver-b2d-demo/1',
+        seed=seed,
+        clip=CLIP,
+        num_frames=num_frames,
+        frame_rate=FRAME_RATE,
+        frame='right-handed scene (x forward along the road start, y left)',
+        image_size=[IMG_W, IMG_H],
+        lidar2ego=_lst(lidar2ego),
+        cam2ego={cam: _lst(m) for cam, m in cam2ego.items()},
+        intrinsic={cam: _lst(m) for cam, m in intrinsics.items()},
+        agents=[dict(index=i, category=a['category'], size=a['size'])
+                for i, a in enumerate(agents)],
+        frames=frames)
+    with open(osp.join(out, META_FILE), 'w') as f:
+        json.dump(meta, f, indent=1)
+    if verbose:
+        print(f'Bench2Drive demo clip written to {clip_dir} in '
+              f'{time.time() - start:.1f} s')
+    return meta
