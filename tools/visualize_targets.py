@@ -31,10 +31,11 @@ Usage (from the project root)::
 """
 import argparse
 import glob
-import numpy as np
 import os.path as osp
-from mmengine.config import Config
 from typing import Optional, Sequence
+
+import numpy as np
+from mmengine.config import Config
 
 from projects.paver.analysis.frozen_runner import config_bev_grid
 from projects.paver.analysis.target_preview import (load_samples, raw_boxes,

@@ -2,9 +2,10 @@
 argument handling of the package functions they call (the end-to-end runs
 need a model and data; see test_frozen_runner.py and the tools' docs)."""
 import os.path as osp
-import pytest
 import subprocess
 import sys
+
+import pytest
 
 from projects.paver.analysis.intervention_runner import intervention_names
 from projects.paver.analysis.probe_runner import probe_names

@@ -2,8 +2,10 @@
 checks, BEV extraction, the config's grid, and the correct-input row
 against ``predict``."""
 import copy
-import numpy as np
+import json
 import os.path as osp
+
+import numpy as np
 import pytest
 import torch
 from mmengine import Config
@@ -24,6 +26,8 @@ from projects.paver.structures.paver_targets import stack_targets
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 MODEL_CFG = osp.join(ROOT, 'configs', 'paver', '_base_', 'models',
                      'paver_vad-tiny.py')
+DEMO_CFG = osp.join(ROOT, 'configs', 'paver',
+                    'paver_vad-tiny_1xb1-1e_paver-demo.py')
 IMG_HW, BEV, S, T = (64, 96), 20, 3, 4
 
 
@@ -145,3 +149,61 @@ def test_correct_row_equals_predict(cfg):
     assert config_bev_grid(cfg).bev_hw == (BEV, BEV) == bev.shape[2:]
     with pytest.raises(KeyError, match='no top-level bev_grid'):
         config_bev_grid(Config(dict(model=cfg.model)))
+
+
+def _on_grid(node, grid: dict):
+    """A copy of a config tree with every ``bev_grid`` set to ``grid``."""
+    if isinstance(node, dict):
+        return {
+            k: grid if k == 'bev_grid' else _on_grid(v, grid)
+            for k, v in node.items()
+        }
+    if isinstance(node, (list, tuple)):
+        return type(node)(_on_grid(v, grid) for v in node)
+    return node
+
+
+def test_runners_on_the_demo(cfg, demo_scene, tmp_path):
+    """The tools' loops (interventions and probes) on the demo's val split
+    with the reduced model, its grid stated once for every step."""
+    from projects.paver.analysis.frozen_runner import prepare_config
+    from projects.paver.analysis.intervention_runner import \
+        run_frozen_interventions
+    from projects.paver.analysis.interventions import INTERVENTIONS
+    from projects.paver.analysis.probe_runner import run_evidence_probes
+    from projects.paver.analysis.probes import REGIONS
+
+    demo = prepare_config(
+        DEMO_CFG,
+        dict(
+            **{
+                'val_dataloader.dataset.data_root': demo_scene['root'] + '/',
+                'val_dataloader.dataset.ann_file': demo_scene['infos_val']
+            }))
+    tree = _on_grid(demo.to_dict(), cfg.bev_grid.to_dict())
+    tree['model'] = cfg.model.to_dict()
+    small = Config(tree)
+    ckpt = str(tmp_path / 'random.pth')
+    model = build_frozen_model(small, 'random', seed=0)
+    torch.save(dict(state_dict=model.state_dict()), ckpt)
+    run = run_frozen_interventions(small, ckpt, num_bootstrap=20, device='cpu')
+    assert list(run['results']) == list(INTERVENTIONS)
+    assert run['num_samples'] == 3
+    correct = run['results']['correct']
+    assert correct['num_samples'] == 3 and correct['num_valid'] > 0
+    assert np.isfinite(correct['risk']['mean'])
+    assert f'BEV {BEV} x {BEV}' in run['table']
+    # One scene: every cross-scene donor shares the recipient's scene.
+    assert run['same_scene_donors'] == 3
+    probes = run_evidence_probes(
+        small, ['random', ckpt], max_cells=50, device='cpu')
+    assert probes['names'] == ['A:random', 'B:random']
+    res_a, res_b = (probes['results'][n] for n in probes['names'])
+    assert list(res_a) == list(REGIONS)
+    assert res_a['corridor']['num_test'] > 0
+    # A checkpoint and the seeded initialisation it was saved from: one
+    # model, so one answer on the same cells.
+    assert json.dumps(
+        res_a, sort_keys=True) == json.dumps(
+            res_b, sort_keys=True)
+    assert 'Action corridor' in probes['table']

@@ -1,5 +1,6 @@
 """Each frozen-predictor intervention changes exactly what it names."""
 import math
+
 import numpy as np
 import pytest
 import torch

@@ -1,5 +1,6 @@
 """Evidence probes on synthetic BEV features with a known answer."""
 import math
+
 import numpy as np
 import pytest
 

@@ -2,13 +2,14 @@
 and tools/analysis/audit_targets.py): hand-built targets, edge cases, and
 the audit of the demo scene against counts taken directly from the packed
 targets of the full pipeline."""
-import cv2
 import json
-import numpy as np
 import os.path as osp
-import pytest
 import subprocess
 import sys
+
+import cv2
+import numpy as np
+import pytest
 from mmengine.config import Config
 
 from projects.paver.analysis.audit_runner import (report_audit, run_audit,

@@ -3,17 +3,18 @@ PaverPretrainDetector: when it draws, where it goes (work dir,
 LocalVisBackend, TensorBoard), and that training state is kept. The
 picture's content: tests/test_visualization/test_paver_sample_renderer.py."""
 import copy
-import cv2
 import glob
-import numpy as np
 import os.path as osp
+import types
+from unittest import mock
+
+import cv2
+import numpy as np
 import pytest
 import torch
-import types
 from mmengine.config import Config
 from mmengine.structures import BaseDataElement
 from mmengine.visualization import Visualizer
-from unittest import mock
 
 from mmdet3d.registry import HOOKS, MODELS
 from mmdet3d.structures import Det3DDataSample

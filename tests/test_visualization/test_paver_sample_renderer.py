@@ -1,6 +1,7 @@
 """The hook's sample picture: what it holds, and its input checks."""
-import numpy as np
 import os.path as osp
+
+import numpy as np
 import pytest
 import torch
 from mmengine.config import Config

@@ -1,12 +1,13 @@
 """The target picture of tools/visualize_targets.py on the real frame:
 through the package functions the tool calls, and the tool itself."""
-import cv2
 import glob
-import numpy as np
 import os.path as osp
-import pytest
 import subprocess
 import sys
+
+import cv2
+import numpy as np
+import pytest
 from mmengine.config import Config
 
 from projects.paver.analysis.frozen_runner import config_bev_grid

@@ -21,8 +21,9 @@ mean the targets are not what the method expects. The work is done by
 """
 import argparse
 import os.path as osp
-from mmengine.config import DictAction
 from typing import Optional, Sequence
+
+from mmengine.config import DictAction
 
 from projects.paver.analysis.audit_runner import (DEFAULT_SKIP_PATTERNS,
                                                   SPLIT_LOADERS, report_audit,

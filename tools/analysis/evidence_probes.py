@@ -21,9 +21,10 @@ scene). Labels are the LiDAR evidence map of the pipeline. The work is done
 by :func:`projects.paver.analysis.probe_runner.run_evidence_probes`.
 """
 import argparse
+from typing import Optional, Sequence
+
 from mmengine.config import DictAction
 from mmengine.logging import print_log
-from typing import Optional, Sequence
 
 from projects.paver.analysis.frozen_runner import prepare_config, write_json
 from projects.paver.analysis.probe_runner import run_evidence_probes

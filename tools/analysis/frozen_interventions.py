@@ -27,9 +27,10 @@ correlated). The work is done by
 :func:`projects.paver.analysis.intervention_runner.run_frozen_interventions`.
 """
 import argparse
+from typing import Optional, Sequence
+
 from mmengine.config import DictAction
 from mmengine.logging import print_log
-from typing import Optional, Sequence
 
 from projects.paver.analysis.frozen_runner import prepare_config, write_json
 from projects.paver.analysis.intervention_runner import \

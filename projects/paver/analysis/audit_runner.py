@@ -6,13 +6,14 @@ dropped by default: the target steps never read pixels, and the audit needs
 the unpacked result keys (``corridor_mask``, ``risk_target``, ...).
 """
 import json
-import numpy as np
 import os
 import os.path as osp
 import random
 import time
-from mmengine.config import Config, ConfigDict
 from typing import Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+from mmengine.config import Config, ConfigDict
 
 from .frozen_runner import config_bev_grid
 from .target_audit import TargetAudit

@@ -5,12 +5,13 @@ The model-free pieces live here so that the numbers can be tested on
 synthetic heads; :mod:`.intervention_runner` feeds them a frozen model over
 a dataset split (``tools/analysis/frozen_interventions.py``).
 """
+from typing import (Callable, Dict, Iterable, List, Optional, Sequence, Tuple,
+                    Union)
+
 import numpy as np
 import torch
 from terminaltables import AsciiTable
 from torch import Tensor
-from typing import (Callable, Dict, Iterable, List, Optional, Sequence, Tuple,
-                    Union)
 
 from ..evaluation.stats import bce_with_logits, scene_bootstrap
 from .interventions import (INTERVENTION_LABELS, INTERVENTIONS,

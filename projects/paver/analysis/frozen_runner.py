@@ -7,14 +7,15 @@ The model is used only through its public pieces: ``data_preprocessor``,
 :func:`projects.paver.structures.paver_targets.stack_targets`.
 """
 import logging
-import numpy as np
 import os.path as osp
+from typing import Iterator, List, Optional, Sequence, Tuple
+
+import numpy as np
 import torch
 from mmengine.config import Config
 from mmengine.dataset import pseudo_collate
 from mmengine.logging import MMLogger, print_log
 from torch import Tensor, nn
-from typing import Iterator, List, Optional, Sequence, Tuple
 
 from ..structures import BEVGrid
 

@@ -1,10 +1,11 @@
 """The frozen-predictor controls of a pretrained PAVER model over a dataset
 split (the library side of ``tools/analysis/frozen_interventions.py``;
 docs in that tool)."""
+from typing import Dict, Optional, Sequence, Tuple
+
 import torch
 from mmengine.config import Config
 from mmengine.logging import print_log
-from typing import Dict, Optional, Sequence, Tuple
 
 from ..structures.paver_targets import stack_targets
 from .frozen_controls import (CONTROL_FIELDS, InterventionAccumulator,

@@ -21,10 +21,11 @@ The head inputs are those of ``PaverHead.forward``: ``bev`` (B, C, H, W),
 ego frame (x, y, psi, v), ``corridor_mask`` (B, H, W) bool.
 """
 import heapq
+from typing import Dict, Optional, Sequence, Tuple, Union
+
 import numpy as np
 import torch
 from torch import Tensor
-from typing import Dict, Optional, Sequence, Tuple, Union
 
 INTERVENTIONS = ('correct', 'cross_scene', 'zero_context',
                  'spatial_permutation', 'action_permutation')

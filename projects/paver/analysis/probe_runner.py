@@ -1,12 +1,13 @@
 """Frozen linear probes of the evidence class for two checkpoints side by
 side over a dataset split (the library side of
 ``tools/analysis/evidence_probes.py``; docs in that tool)."""
-import numpy as np
 import os.path as osp
+from typing import List, Optional, Sequence
+
+import numpy as np
 import torch
 from mmengine.config import Config
 from mmengine.logging import print_log
-from typing import List, Optional, Sequence
 
 from ..structures.paver_targets import stack_targets
 from .frozen_runner import (build_frozen_model, build_split, forward_bev,

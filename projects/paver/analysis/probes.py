@@ -15,10 +15,11 @@ macro one-vs-rest ROC-AUC on held-out samples. Train and test are split by
 scene (samples of a scene are near-duplicates), by sample when the split has
 a single scene, and by cell when it has a single sample.
 """
+from typing import Dict, List, Optional, Sequence, Tuple
+
 import numpy as np
 from scipy import ndimage
 from terminaltables import AsciiTable
-from typing import Dict, List, Optional, Sequence, Tuple
 
 from ..evaluation.stats import macro_ovr_auroc
 from ..structures import EVIDENCE_NAMES, FREE, OCCUPIED, UNKNOWN

@@ -11,10 +11,11 @@ right, +y forward), arrays ``(H, W)`` with rows indexing y and columns x; the
 forward share is measured in the ego frame (+x forward) through
 ``lidar2ego``.
 """
-import numpy as np
 from collections import Counter
-from terminaltables import AsciiTable
 from typing import Dict, List, Optional
+
+import numpy as np
+from terminaltables import AsciiTable
 
 from ..structures import EVIDENCE_NAMES, NOMINAL_LIDAR2EGO, BEVGrid
 from ..structures.bev_grid import GridLike

@@ -4,10 +4,11 @@ loader (the library side of ``tools/visualize_targets.py``).
 Works on mmdet3d v1.1 and VAD info files alike (through
 ``PaverNuScenesDataset``).
 """
-import numpy as np
 import os.path as osp
 import pickle
 from typing import Dict, List, Optional
+
+import numpy as np
 
 from ..structures import BEVGrid
 from ..structures.bev_grid import GridLike

@@ -1,8 +1,9 @@
 """The target audit's figures: target histograms and the corridor coverage
 heat map (``tools/analysis/audit_targets.py``)."""
-import numpy as np
 import os.path as osp
 from typing import Tuple
+
+import numpy as np
 
 __all__ = ['save_audit_figures']
 

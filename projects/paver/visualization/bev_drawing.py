@@ -6,8 +6,9 @@ blue from the ego origin, ego footprint orange.
 Matplotlib is only imported inside the functions, so importing this module
 costs nothing in data workers.
 """
-import numpy as np
 from typing import Optional
+
+import numpy as np
 
 from ..structures import NOMINAL_LIDAR2EGO, BEVGrid
 from ..structures.bev_grid import GridLike

@@ -1,7 +1,8 @@
 """One sample's evidence, corridor, targets and predictions as an RGB image
 (the picture of ``PaverVisualizationHook``)."""
-import numpy as np
 from typing import Dict, Optional
+
+import numpy as np
 
 from ..structures.bev_grid import GridLike
 from .bev_drawing import draw_ego, draw_evidence, draw_rollouts, figure_to_rgb

@@ -9,10 +9,11 @@ green = free; grey crosses for out-of-range queries), the ego footprint and,
 when given, the annotated boxes (magenta outlines); optionally the front
 camera beside it.
 """
-import numpy as np
 import os
 import os.path as osp
 from typing import Dict, Optional, Sequence
+
+import numpy as np
 
 from ..structures import BEVGrid
 from ..structures.bev_grid import GridLike

@@ -1,15 +1,16 @@
 """Pictures of PAVER's evidence, corridor, targets and predictions in the
 logs."""
 import copy
-import cv2
-import numpy as np
 import os
 import os.path as osp
+from typing import Optional, Sequence
+
+import cv2
+import numpy as np
 import torch
 from mmengine.dist import is_main_process
 from mmengine.hooks import Hook
 from mmengine.model import is_model_wrapper
-from typing import Optional, Sequence
 
 from mmdet3d.registry import HOOKS
 from ...structures import BEVGrid
