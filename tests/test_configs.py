@@ -4,10 +4,10 @@ import os.path as osp
 
 import pytest
 from mmengine.config import Config
+from tests.conftest import PROJECT_ROOT
 
 from mmdet3d.registry import MODELS
 from projects.paver.structures import BEVGrid
-from tests.conftest import PROJECT_ROOT
 
 CONFIGS = sorted(glob.glob(osp.join(PROJECT_ROOT, 'configs', 'paver', '*.py')))
 # Spec section 5: PAVER head sizes.
@@ -29,17 +29,22 @@ def test_config_builds(path):
     model = MODELS.build(cfg.model)
     name = osp.basename(path)
     head_params = sum(p.numel() for p in model.paver_head.parameters())
-    expected = next((n for k, n in HEAD_PARAMS.items() if f'-{k}_' in name), 10258)
+    expected = next((n for k, n in HEAD_PARAMS.items() if f'-{k}_' in name),
+                    10258)
     if 'noactionstate' in name:
         expected -= 4 * 256  # the first layer loses its (x, y, psi, v) inputs
     assert head_params == expected
-    grid = (100, 100) if 'vad-tiny' in name else (200, 200)
-    assert model.pts_bbox_head.bev_embedding.weight.shape == (grid[0] * grid[1], 256)
+    tiny = 'vad-tiny' in name or 'genad' in name  # GenAD: Tiny's encoder
+    grid = (100, 100) if tiny else (200, 200)
+    assert model.pts_bbox_head.bev_embedding.weight.shape == (grid[0] *
+                                                              grid[1], 256)
     pipeline = cfg.train_dataloader.dataset.pipeline
-    evidence = next(t for t in pipeline if t['type'] == 'LidarEvidenceTransform')
+    evidence = next(t for t in pipeline
+                    if t['type'] == 'LidarEvidenceTransform')
     assert tuple(evidence['bev_grid']['bev_hw']) == grid
-    scale = next(t for t in pipeline if t['type'] == 'PaverMultiViewScalePad')['scale']
-    assert scale == (0.4 if 'vad-tiny' in name else 0.8)
+    scale = next(t for t in pipeline
+                 if t['type'] == 'PaverMultiViewScalePad')['scale']
+    assert scale == (0.4 if tiny else 0.8)
     assert model.paver_head.use_mask == ('nomask' not in name)
     assert model.paver_head.use_action_state == ('noactionstate' not in name)
 
@@ -50,8 +55,8 @@ def _grid_users(cfg: Config) -> list:
     for split in ('train', 'val', 'test'):
         for i, step in enumerate(cfg[f'{split}_dataloader'].dataset.pipeline):
             if 'bev_grid' in step:
-                users.append((f'{split} pipeline[{i}] {step.type}',
-                              step.bev_grid))
+                users.append(
+                    (f'{split} pipeline[{i}] {step.type}', step.bev_grid))
     for i, hook in enumerate(cfg.get('custom_hooks', [])):
         if 'bev_grid' in hook:
             users.append((f'custom_hooks[{i}] {hook.type}', hook.bev_grid))
@@ -71,8 +76,10 @@ def test_every_step_reads_the_one_grid(path):
     assert model.paver_head.bev_grid == grid
     users = _grid_users(cfg)
     types = {where.split()[-1] for where, _ in users}
-    assert {'LidarEvidenceTransform', 'PaverActionTargets',
-            'PaverVisualizationHook'} <= types
+    assert {
+        'LidarEvidenceTransform', 'PaverActionTargets',
+        'PaverVisualizationHook'
+    } <= types
     for where, value in users:
         grid.check_equal(value, 'the model', where)
     for split in ('train', 'val', 'test'):
@@ -85,6 +92,7 @@ def test_every_step_reads_the_one_grid(path):
 def test_base_is_a_delta_with_the_same_pipeline():
     """VAD-Base changes grid and scale, not the pipeline's steps; the
     pseudo-LiDAR config changes only the points source."""
+
     def steps(name, split='train'):
         cfg = Config.fromfile(osp.join(PROJECT_ROOT, 'configs', 'paver', name))
         return [s.type for s in cfg[f'{split}_dataloader'].dataset.pipeline]

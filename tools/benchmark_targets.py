@@ -96,7 +96,8 @@ def _numpy_envelope(lowest: np.ndarray, cell: float,
         g = new
 
 
-def numpy_evidence_map(points: np.ndarray, grid: BEVGrid,
+def numpy_evidence_map(points: np.ndarray,
+                       grid: BEVGrid,
                        rules: Optional[ReturnRules] = None,
                        clip_to_grid: bool = True,
                        chunk: int = 2_000_000) -> np.ndarray:
@@ -129,10 +130,11 @@ def numpy_evidence_map(points: np.ndarray, grid: BEVGrid,
     lowest = np.full(grows * gcols, np.inf)
     np.minimum.at(lowest, fr[on].astype(int) * gcols + fc[on].astype(int),
                   p[on, 2])
-    ground = _numpy_envelope(lowest.reshape(grows, gcols), ground_cell,
-                             ground_max_slope)
-    gi = (np.clip(fr, 0, grows - 1).astype(int),
-          np.clip(fc, 0, gcols - 1).astype(int))
+    ground = _numpy_envelope(
+        lowest.reshape(grows, gcols), ground_cell, ground_max_slope)
+    gi = (np.clip(fr, 0,
+                  grows - 1).astype(int), np.clip(fc, 0,
+                                                  gcols - 1).astype(int))
     height = p[:, 2] - ground[gi]
     cast = usable & (height <= max_height)
     obstacle = cast & (height > obstacle_height)
@@ -187,10 +189,12 @@ def median_ms(fn: Callable[[], object], repeats: int,
         wall.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
     wall_ms, cpu_ms = np.array(wall) * 1e3, np.array(cpu) * 1e3
-    return dict(median=float(np.median(wall_ms)),
-                p10=float(np.percentile(wall_ms, 10)),
-                p90=float(np.percentile(wall_ms, 90)),
-                cpu=float(np.median(cpu_ms)), n=repeats)
+    return dict(
+        median=float(np.median(wall_ms)),
+        p10=float(np.percentile(wall_ms, 10)),
+        p90=float(np.percentile(wall_ms, 90)),
+        cpu=float(np.median(cpu_ms)),
+        n=repeats)
 
 
 _COLD = r'''
@@ -208,7 +212,8 @@ print(json.dumps(dict(import_s=t1 - t0, first_s=t2 - t1, second_s=t3 - t2)))
 '''
 
 
-def cold_jit_cost(sweep_path: str, grid: BEVGrid,
+def cold_jit_cost(sweep_path: str,
+                  grid: BEVGrid,
                   cache_dir: str = None) -> dict:
     """First-call cost in a fresh interpreter (empty cache unless given)."""
     env = dict(os.environ)
@@ -219,8 +224,12 @@ def cold_jit_cost(sweep_path: str, grid: BEVGrid,
     env['NUMBA_CACHE_DIR'] = cache_dir
     code = _COLD.format(path=sweep_path, grid=grid.to_dict())
     # The child imports the installed package (cwd: the project root).
-    out = subprocess.run([sys.executable, '-c', code], env=env, check=True,
-                         capture_output=True, text=True, cwd=ROOT)
+    out = subprocess.run([sys.executable, '-c', code],
+                         env=env,
+                         check=True,
+                         capture_output=True,
+                         text=True,
+                         cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -244,8 +253,8 @@ def results_table(rows: list) -> str:
     """
     table = [
         ['step'] + [f'{r[0][0]} x {r[0][1]}' for r in rows] + ['goal'],
-        ['evidence map, numba kernel'] + [_fmt(r[1]) for r in rows] +
-        ['<= 2 / <= 5 ms'],
+        ['evidence map, numba kernel'] + [_fmt(r[1])
+                                          for r in rows] + ['<= 2 / <= 5 ms'],
         ['numpy sampling baseline, rays clipped to the grid'] +
         [_fmt(r[2]) for r in rows] + [''],
         ['ratio clipped baseline / kernel (wall / CPU medians)'] +
@@ -256,8 +265,8 @@ def results_table(rows: list) -> str:
         [_ratio(r[5], r[1]) for r in rows] + ['>= 50x'],
         ['cells where the clipped baseline equals the exact map'] +
         [f'{100 * r[3]:.2f} %' for r in rows] + [''],
-        ['whole target step (evidence + ActionSampler + PaverActionTargets)']
-        + [_fmt(r[4]) for r in rows] + [''],
+        ['whole target step (evidence + ActionSampler + PaverActionTargets)'] +
+        [_fmt(r[4]) for r in rows] + [''],
     ]
     return GithubFlavoredMarkdownTable(table).table
 
@@ -268,13 +277,21 @@ def main() -> None:
     parser.add_argument('--repeats', type=int, default=300)
     parser.add_argument('--baseline-repeats', type=int, default=15)
     parser.add_argument('--warmup', type=int, default=5)
-    parser.add_argument('--speed', type=float, default=7.5,
-                        help='ego speed for the ActionSampler, m/s')
-    parser.add_argument('--cpu', type=int, default=None,
-                        help='pin the process to this core (default: not '
-                        'pinned; every step is single-threaded anyway)')
-    parser.add_argument('--skip-cold', action='store_true',
-                        help='do not measure the empty-cache compile')
+    parser.add_argument(
+        '--speed',
+        type=float,
+        default=7.5,
+        help='ego speed for the ActionSampler, m/s')
+    parser.add_argument(
+        '--cpu',
+        type=int,
+        default=None,
+        help='pin the process to this core (default: not '
+        'pinned; every step is single-threaded anyway)')
+    parser.add_argument(
+        '--skip-cold',
+        action='store_true',
+        help='do not measure the empty-cache compile')
     args = parser.parse_args()
 
     if args.cpu is not None:
@@ -293,12 +310,13 @@ def main() -> None:
     build_evidence_map(sweep, grids[0])
     t_first = time.perf_counter() - t0
 
+    import torch
+
     import projects.paver.datasets  # noqa: F401  (registers the transforms)
+    from mmdet3d.structures.points import LiDARPoints
     from projects.paver.datasets.transforms import (ActionSampler,
                                                     LidarEvidenceTransform,
                                                     PaverActionTargets)
-    from mmdet3d.structures.points import LiDARPoints
-    import torch
     points = LiDARPoints(torch.from_numpy(sweep), points_dim=5)
 
     rows = []
@@ -319,10 +337,11 @@ def main() -> None:
         ]
 
         def target_step():
-            results = dict(points=points, token=info['token'],
-                           ego_speed=args.speed,
-                           lidar2ego=np.array(
-                               info['lidar_points']['lidar2ego']))
+            results = dict(
+                points=points,
+                token=info['token'],
+                ego_speed=args.speed,
+                lidar2ego=np.array(info['lidar_points']['lidar2ego']))
             for t in steps:
                 results = t(results)
             return results

@@ -11,10 +11,12 @@ model = dict(img_backbone=dict(init_cfg=None))
 data_root = 'data/paver_demo/'
 _demo_loader_ = dict(batch_size=1, num_workers=0, persistent_workers=False)
 train_dataloader = dict(
-    _demo_loader_, dataset=dict(
+    _demo_loader_,
+    dataset=dict(
         data_root=data_root, ann_file='vad_nuscenes_infos_temporal_train.pkl'))
 val_dataloader = dict(
-    _demo_loader_, dataset=dict(
+    _demo_loader_,
+    dataset=dict(
         data_root=data_root, ann_file='vad_nuscenes_infos_temporal_val.pkl'))
 test_dataloader = val_dataloader
 
@@ -26,9 +28,16 @@ max_epochs = 1
 train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
 # The recipe's 500-iteration warmup is longer than the demo: warm up over 2.
 param_scheduler = [
-    dict(type='LinearLR', start_factor=1.0 / 3, by_epoch=False, begin=0, end=2),
-    dict(type='CosineAnnealingLR', by_epoch=True, begin=0, end=max_epochs,
-         T_max=max_epochs, eta_min_ratio=1e-3, convert_to_iter_based=True),
+    dict(
+        type='LinearLR', start_factor=1.0 / 3, by_epoch=False, begin=0, end=2),
+    dict(
+        type='CosineAnnealingLR',
+        by_epoch=True,
+        begin=0,
+        end=max_epochs,
+        T_max=max_epochs,
+        eta_min_ratio=1e-3,
+        convert_to_iter_based=True),
 ]
 default_hooks = dict(logger=dict(interval=1))
 # Every 10th iteration and validation batch (the base's hook, same grid).

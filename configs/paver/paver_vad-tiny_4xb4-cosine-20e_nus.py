@@ -14,7 +14,8 @@ _base_ = [
 model = dict(
     img_backbone=dict(
         init_cfg=dict(
-            _delete_=True, type='Pretrained',
+            _delete_=True,
+            type='Pretrained',
             checkpoint='torchvision://resnet50')))
 
 # The model's BEV grid and image scale into every data step and hook

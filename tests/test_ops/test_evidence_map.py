@@ -77,8 +77,8 @@ def reference_trace(u, v, codes, origin_uv, hw):
 
 def _trace(endpoints, codes, origin, hw):
     e = np.asarray(endpoints, dtype=np.float64).reshape(-1, 2)
-    return trace_evidence(e[:, 0], e[:, 1], np.asarray(codes, np.int8),
-                          origin, hw)
+    return trace_evidence(e[:, 0], e[:, 1], np.asarray(codes, np.int8), origin,
+                          hw)
 
 
 def _cells(grid, value):
@@ -93,8 +93,8 @@ def test_kernel_matches_reference_on_real_sweep(nuscenes_demo_sweep, hw):
     origin = tuple(float(a) for a in _grid(hw).to_cell_units(0.0, 0.0))
     assert origin == (hw[1] / 2, hw[0] / 2)  # the sensor sits on a corner
     kernel = trace_evidence(u, v, codes, origin, hw)
-    np.testing.assert_array_equal(kernel, reference_trace(u, v, codes, origin,
-                                                          hw))
+    np.testing.assert_array_equal(kernel,
+                                  reference_trace(u, v, codes, origin, hw))
     # and the full wrapper is the same map
     np.testing.assert_array_equal(
         build_evidence_map(nuscenes_demo_sweep, _grid(hw)), kernel)
@@ -179,17 +179,17 @@ def test_off_centre_sensor_and_non_square_cells():
     # v: 0.5 -> 3.5 in cell units: slope 3/4.
     pts = np.array([(2.5, 4.5, -1.8), (2.5, 4.5, -0.5)], np.float64)
     kw = dict(rules=ReturnRules(min_range=0.0, self_box=NO_BOX))
-    grid = build_evidence_map(pts, _grid((4, 6), pcr),
-                              sensor_origin=(-1.5, -4.5), **kw)
+    grid = build_evidence_map(
+        pts, _grid((4, 6), pcr), sensor_origin=(-1.5, -4.5), **kw)
     u0, v0, u1, v1 = 1.5, 0.5, 5.5, 3.5
     expected = reference_crossed_cells(u0, v0, u1, v1, 4, 6)
-    assert expected == {(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4),
-                        (3, 4), (3, 5)}
+    assert expected == {(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4), (3, 4),
+                        (3, 5)}
     assert _cells(grid, OCCUPIED) == {(3, 5)}
     assert _cells(grid, FREE) == expected - {(3, 5)}
     # a dense ground carpet frees more but never occupies
-    grid = build_evidence_map(np.array(ground), _grid((4, 6), pcr),
-                              sensor_origin=(-1.5, -4.5), **kw)
+    grid = build_evidence_map(
+        np.array(ground), _grid((4, 6), pcr), sensor_origin=(-1.5, -4.5), **kw)
     assert _cells(grid, OCCUPIED) == set()
     assert (grid == FREE).all()
 
@@ -210,8 +210,10 @@ def test_rays_leaving_the_grid_free_inside_and_mark_nothing_outside():
     # the left ray meets v = 2 only at t = 0.5, far outside the grid
     assert _cells(grid, FREE) == {(1, c) for c in range(6)}
     np.testing.assert_array_equal(
-        grid, reference_trace(np.array([20.5, -30.0]), np.array([1.5, 2.5]),
-                              np.array([2, 2]), (2.5, 1.5), (3, 6)))
+        grid,
+        reference_trace(
+            np.array([20.5, -30.0]), np.array([1.5, 2.5]), np.array([2, 2]),
+            (2.5, 1.5), (3, 6)))
 
 
 def test_obstacle_overrides_free_and_zero_length_ray():
@@ -234,14 +236,13 @@ def test_slope_limited_envelope_hand_computed():
     low = np.full((3, 3), np.inf)
     low[1, 1] = -1.0
     g = slope_limited_envelope(low, 2.0, 0.5)
-    np.testing.assert_allclose(g, [[-1 + math.sqrt(2), 0, -1 + math.sqrt(2)],
-                                   [0, -1, 0],
-                                   [-1 + math.sqrt(2), 0, -1 + math.sqrt(2)]])
-    g = lowest_return_ground(np.array([0.5, 0.7, 9.0]), np.array([0.5, 0.2,
-                                                                  9.0]),
-                             np.array([3.0, 2.0, -9.0]),
-                             np.array([True, True, False]), 0.0, 0.0, 1.0, 1,
-                             2, 0.0)
+    np.testing.assert_allclose(
+        g, [[-1 + math.sqrt(2), 0, -1 + math.sqrt(2)], [0, -1, 0],
+            [-1 + math.sqrt(2), 0, -1 + math.sqrt(2)]])
+    g = lowest_return_ground(
+        np.array([0.5, 0.7, 9.0]), np.array([0.5, 0.2, 9.0]),
+        np.array([3.0, 2.0, -9.0]), np.array([True, True, False]), 0.0, 0.0,
+        1.0, 1, 2, 0.0)
     np.testing.assert_allclose(g, [[2.0, 2.0]])
 
 
@@ -250,8 +251,9 @@ def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
     rng = np.random.default_rng(0)
     xy = rng.uniform((-14, -29), (14, 29), (6000, 2))
     z = -1.84 + 0.04 * xy[:, 1]
-    box = np.stack(np.meshgrid(np.linspace(-1, 1, 9), [10.0],
-                               np.linspace(0.1, 1.0, 6)), -1).reshape(-1, 3)
+    box = np.stack(
+        np.meshgrid(np.linspace(-1, 1, 9), [10.0], np.linspace(0.1, 1.0, 6)),
+        -1).reshape(-1, 3)
     box[:, 2] += -1.84 + 0.4
     pts = np.concatenate([np.c_[xy, z], box])
     grid = build_evidence_map(pts, _grid((100, 100)))
@@ -262,7 +264,8 @@ def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
     assert np.all(np.abs(y - 10.0) < 0.6) and np.all(np.abs(x) < 1.2)
     # a fixed threshold (ground at -1.84 m everywhere) would paint the road
     _, _, codes, _ = classify_returns(
-        pts, _grid((100, 100)),
+        pts,
+        _grid((100, 100)),
         rules=dict(ground_max_slope=0.0, ground_cell=100))
     assert (codes[:6000] == RETURN_OBSTACLE).sum() > 1000
 
@@ -302,20 +305,21 @@ def test_argument_errors():
     with pytest.raises(ValueError, match='points_xyz'):
         build_evidence_map(np.zeros((4, 2)), _grid((10, 10)))
     with pytest.raises(ValueError, match='point_cloud_range'):
-        build_evidence_map(np.zeros((1, 3)),
-                           dict(point_cloud_range=(0, 0, 1), bev_hw=(10, 10)))
+        build_evidence_map(
+            np.zeros((1, 3)),
+            dict(point_cloud_range=(0, 0, 1), bev_hw=(10, 10)))
     with pytest.raises(ValueError, match='bev_hw'):
-        build_evidence_map(np.zeros((1, 3)),
-                           dict(point_cloud_range=PCR, bev_hw=(0, 10)))
+        build_evidence_map(
+            np.zeros((1, 3)), dict(point_cloud_range=PCR, bev_hw=(0, 10)))
     with pytest.raises(ValueError, match='bev_hw'):
-        trace_evidence(np.zeros(1), np.zeros(1), np.zeros(1, np.int8),
-                       (0.0, 0.0), (10, ))
+        trace_evidence(
+            np.zeros(1), np.zeros(1), np.zeros(1, np.int8), (0.0, 0.0), (10, ))
     with pytest.raises(ValueError, match='sensor_origin'):
-        build_evidence_map(np.zeros((1, 3)), _grid((10, 10)),
-                           sensor_origin=(0.0, 0.0, 1.8))
+        build_evidence_map(
+            np.zeros((1, 3)), _grid((10, 10)), sensor_origin=(0.0, 0.0, 1.8))
     with pytest.raises(ValueError, match='ground_cell'):
-        build_evidence_map(np.zeros((1, 3)), _grid((10, 10)),
-                           rules=dict(ground_cell=0.0))
+        build_evidence_map(
+            np.zeros((1, 3)), _grid((10, 10)), rules=dict(ground_cell=0.0))
 
 
 def test_ground_grid_covers_the_bev_range_plus_margin():

@@ -25,8 +25,8 @@ def test_defaults_and_kernel_tuple_order():
         ground_max_slope=0.06,
         ground_margin=10.0)
     # The order of _classify's arguments after the sensor origin.
-    assert rules.kernel_args(80, 50) == (2.0, (-1.0, -1.8, 1.0, 2.7), 0.3,
-                                         2.0, 1.0, 10.0, 80, 50, 0.06)
+    assert rules.kernel_args(80, 50) == (2.0, (-1.0, -1.8, 1.0, 2.7), 0.3, 2.0,
+                                         1.0, 10.0, 80, 50, 0.06)
     with pytest.raises(dataclasses.FrozenInstanceError):
         rules.min_range = 1.0
 
@@ -38,7 +38,8 @@ def test_values_become_floats_and_build_accepts_configs():
     assert all(type(b) is float for b in rules.self_box)
     assert ReturnRules.build(None) == ReturnRules()
     assert ReturnRules.build(rules) is rules
-    assert ReturnRules.build(dict(obstacle_height=0.25)).obstacle_height == 0.25
+    assert ReturnRules.build(
+        dict(obstacle_height=0.25)).obstacle_height == 0.25
     assert 'obstacle_height=0.3' in repr(ReturnRules())
 
 
@@ -71,11 +72,12 @@ def test_rules_reach_the_kernel(nuscenes_demo_sweep):
         build_evidence_map(nuscenes_demo_sweep, GRID, rules=ReturnRules()),
         base)
     np.testing.assert_array_equal(
-        build_evidence_map(nuscenes_demo_sweep, GRID.to_dict(),
-                           rules=ReturnRules().to_dict()), base)
+        build_evidence_map(
+            nuscenes_demo_sweep, GRID.to_dict(),
+            rules=ReturnRules().to_dict()), base)
     # A lower obstacle threshold makes more obstacles, never fewer.
     _, _, codes, _ = classify_returns(nuscenes_demo_sweep, GRID)
-    _, _, low, _ = classify_returns(nuscenes_demo_sweep, GRID,
-                                    rules=dict(obstacle_height=0.15))
+    _, _, low, _ = classify_returns(
+        nuscenes_demo_sweep, GRID, rules=dict(obstacle_height=0.15))
     assert (low == RETURN_OBSTACLE).sum() > (codes == RETURN_OBSTACLE).sum()
     assert np.all(low[codes == RETURN_OBSTACLE] == RETURN_OBSTACLE)

@@ -27,6 +27,6 @@ def test_cell_indices_agree_with_cell_centres_and_shapes():
     np.testing.assert_array_equal(rows, np.arange(100)[:, None].repeat(100, 1))
     np.testing.assert_array_equal(cols, np.arange(100)[None].repeat(100, 0))
     # any leading shape, e.g. queries (S, T, K)
-    rows, _, inside = grid.cell_indices(np.zeros((2, 3, 5)),
-                                        np.full((2, 3, 5), 0.3))
+    rows, _, inside = grid.cell_indices(
+        np.zeros((2, 3, 5)), np.full((2, 3, 5), 0.3))
     assert rows.shape == inside.shape == (2, 3, 5) and (rows == 50).all()

@@ -12,6 +12,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 from mmengine.config import Config
+from tests.conftest import PROJECT_ROOT
 
 import projects.paver.datasets  # noqa: F401  (registers the transforms)
 import projects.paver.engine  # noqa: F401  (registers the hook)
@@ -19,7 +20,6 @@ import projects.paver.models  # noqa: F401  (registers the model)
 from mmdet3d.registry import HOOKS, MODELS, TRANSFORMS
 from projects.paver.structures import (FREE, NOMINAL_LIDAR2EGO, OCCUPIED,
                                        BEVGrid)
-from tests.conftest import PROJECT_ROOT
 
 GRID = BEVGrid((-10., -20., -2., 10., 20., 2.), (50, 50))
 EXPERIMENT = 'paver_vad-tiny_4xb4-cosine-20e_nus.py'
@@ -79,14 +79,16 @@ def test_evidence_map_and_targets_follow_the_grid(cfg):
     evidence = _step(cfg, 'LidarEvidenceTransform')
     sampler = _step(cfg, 'ActionSampler', split='val')  # no noise
     targets = _step(cfg, 'PaverActionTargets')
-    results = evidence(dict(points=_sweep(), token='t', ego_speed=6.0,
-                            lidar2ego=NOMINAL_LIDAR2EGO.copy()))
+    results = evidence(
+        dict(
+            points=_sweep(),
+            token='t',
+            ego_speed=6.0,
+            lidar2ego=NOMINAL_LIDAR2EGO.copy()))
     emap = results['evidence_map']
     assert emap.shape == (50, 50)
     assert BEVGrid.build(results['bev_grid']) == GRID
-    assert {tuple(c) for c in np.argwhere(emap == OCCUPIED)} == {
-        OBSTACLE_CELL
-    }
+    assert {tuple(c) for c in np.argwhere(emap == OCCUPIED)} == {OBSTACLE_CELL}
     assert (emap[emap != OCCUPIED] == FREE).all()
 
     out = targets(sampler(dict(results)))
@@ -105,15 +107,17 @@ def test_evidence_map_and_targets_follow_the_grid(cfg):
     # An action centred on the obstacle, heading +x: the five queries across
     # 1.73 m along y fall in rows 7, 7, 8, 8, 9 of column 40; two of them
     # in the occupied cell.
-    one = targets(dict(evidence_map=emap,
-                       bev_grid=results['bev_grid'],
-                       action_centers=np.array([[OBSTACLE_XY]], np.float32),
-                       action_headings=np.zeros((1, 1), np.float32)))
+    one = targets(
+        dict(
+            evidence_map=emap,
+            bev_grid=results['bev_grid'],
+            action_centers=np.array([[OBSTACLE_XY]], np.float32),
+            action_headings=np.zeros((1, 1), np.float32)))
     assert one['risk_target'][0, 0] == pytest.approx(2 / 5)
     assert one['unknown_target'][0, 0] == 0.0
-    assert {tuple(c) for c in np.argwhere(one['corridor_mask'])} == {
-        (7, 40), (8, 40), (9, 40)
-    }
+    assert {tuple(c)
+            for c in np.argwhere(one['corridor_mask'])} == {(7, 40), (8, 40),
+                                                            (9, 40)}
 
 
 def test_head_samples_the_grid(cfg):
@@ -121,26 +125,28 @@ def test_head_samples_the_grid(cfg):
     assert head.bev_grid == GRID
     # F holds each cell's index row * W + col: sampling at the obstacle
     # returns its cell.
-    feats = torch.arange(GRID.num_cells, dtype=torch.float32).view(
-        1, 1, 50, 50)
+    feats = torch.arange(
+        GRID.num_cells, dtype=torch.float32).view(1, 1, 50, 50)
     grid = head.centers_to_grid(torch.tensor([[OBSTACLE_XY]]))
     x, y = GRID.cell_centers()
     centre = head.centers_to_grid(
         torch.tensor([[[x[OBSTACLE_CELL], y[OBSTACLE_CELL]]]],
                      dtype=torch.float32))
     for g in (grid, centre):
-        z = F.grid_sample(feats, g.view(1, 1, 1, 2), mode='nearest',
-                          align_corners=False)
+        z = F.grid_sample(
+            feats, g.view(1, 1, 1, 2), mode='nearest', align_corners=False)
         assert z.item() == OBSTACLE_CELL[0] * 50 + OBSTACLE_CELL[1]
     # Forward runs on the grid's features and refuses VAD-Tiny's.
     centers = torch.zeros(1, 2, 3, 2)
     states = torch.zeros(1, 2, 3, 4)
-    risk, _ = head(torch.randn(1, 256, 50, 50), centers, states,
-                   torch.zeros(1, 50, 50, dtype=torch.bool))
+    risk, _ = head(
+        torch.randn(1, 256, 50, 50), centers, states,
+        torch.zeros(1, 50, 50, dtype=torch.bool))
     assert risk.shape == (1, 2, 3)
     with pytest.raises(ValueError, match='grid'):
-        head(torch.randn(1, 256, 100, 100), centers, states,
-             torch.zeros(1, 100, 100, dtype=torch.bool))
+        head(
+            torch.randn(1, 256, 100, 100), centers, states,
+            torch.zeros(1, 100, 100, dtype=torch.bool))
 
 
 def test_picture_follows_the_grid(cfg):

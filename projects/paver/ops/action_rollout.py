@@ -2,8 +2,8 @@
 
 docs/method.md section 2. Ego frame: +x forward, +y left, yaw ``psi``
 counter-clockwise from +x, origin at the rear axle on the ground. LiDAR frame:
-+x right, +y forward; ``lidar2ego`` (4 x 4) maps LiDAR coordinates to ego coordinates, so
-ego -> LiDAR uses its inverse.
++x right, +y forward; ``lidar2ego`` (4 x 4) maps LiDAR coordinates to ego
+coordinates, so ego -> LiDAR uses its inverse.
 """
 from typing import Sequence, Tuple
 
@@ -112,7 +112,8 @@ def ego_poses_to_lidar(states: np.ndarray,
     rot, trans = ego2lidar[:3, :3], ego2lidar[:3, 3]
     x, y, psi = states[..., 0], states[..., 1], states[..., 2]
     pos = np.stack([x, y, np.zeros_like(x)], axis=-1) @ rot.T + trans
-    direction = np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)],
-                         axis=-1) @ rot.T
+    direction = np.stack(
+        [np.cos(psi), np.sin(psi),
+         np.zeros_like(psi)], axis=-1) @ rot.T
     headings = np.arctan2(direction[..., 1], direction[..., 0])
     return pos[..., :2], headings

@@ -173,8 +173,8 @@ def trace_evidence(u: np.ndarray, v: np.ndarray, codes: np.ndarray,
     if not (u.ndim == 1 and u.shape == v.shape == codes.shape):
         raise ValueError('u, v and codes must share one shape (N,), got '
                          f'{u.shape}, {v.shape}, {codes.shape}')
-    return _trace_all(u, v, codes, float(origin_uv[0]), float(origin_uv[1]),
-                      h, w)
+    return _trace_all(u, v, codes, float(origin_uv[0]), float(origin_uv[1]), h,
+                      w)
 
 
 @njit(cache=True)
@@ -216,8 +216,8 @@ def _classify(points: np.ndarray, x_min: float, y_min: float, x_max: float,
         gk[i] = k
         if on_grid:
             lowest[k] = min(lowest[k], z)  # branch-free: measured faster
-    ground = slope_limited_envelope(lowest.reshape(grows, gcols), gcell,
-                                    max_slope)
+    ground = slope_limited_envelope(
+        lowest.reshape(grows, gcols), gcell, max_slope)
     ground_flat = ground.ravel()
     # Pass 2: height above the local ground -> class; cell units.
     codes = np.zeros(n, dtype=np.int8)
@@ -230,7 +230,8 @@ def _classify(points: np.ndarray, x_min: float, y_min: float, x_max: float,
         height = float(points[i, 2]) - ground_flat[k]  # -inf: ground unseen
         if height > max_height:
             continue
-        codes[i] = RETURN_OBSTACLE if height > obstacle_height else RETURN_GROUND
+        codes[
+            i] = RETURN_OBSTACLE if height > obstacle_height else RETURN_GROUND
         u[i] = (float(points[i, 0]) - x_min) / (x_max - x_min) * w
         v[i] = (float(points[i, 1]) - y_min) / (y_max - y_min) * h
     return u, v, codes, ground
@@ -240,24 +241,23 @@ def _classify(points: np.ndarray, x_min: float, y_min: float, x_max: float,
 def _evidence_fused(points: np.ndarray, x_min: float, y_min: float,
                     x_max: float, y_max: float, h: int, w: int, ox: float,
                     oy: float, u0: float, v0: float, min_range: float,
-                    box: Tuple[float, float, float, float],
-                    obstacle_height: float, max_height: float, gcell: float,
-                    gmargin: float, grows: int, gcols: int,
-                    max_slope: float) -> np.ndarray:
+                    box: Tuple[float, float, float,
+                               float], obstacle_height: float,
+                    max_height: float, gcell: float, gmargin: float,
+                    grows: int, gcols: int, max_slope: float) -> np.ndarray:
     """``_classify`` then ``_trace_all`` in one call (same helpers, same
     expressions, so the same map bit for bit). Classifying every return
     first and tracing after in a tight loop measured faster than tracing
     each return as it is classified."""
     u, v, codes, _ = _classify(points, x_min, y_min, x_max, y_max, h, w, ox,
-                               oy, min_range, box, obstacle_height,
-                               max_height, gcell, gmargin, grows, gcols,
-                               max_slope)
+                               oy, min_range, box, obstacle_height, max_height,
+                               gcell, gmargin, grows, gcols, max_slope)
     return _trace_all(u, v, codes, u0, v0, h, w)
 
 
 def _kernel_args(points_xyz: ArrayLike, grid: BEVGrid,
-                 sensor_origin: Tuple[float, float],
-                 rules: ReturnRules) -> tuple:
+                 sensor_origin: Tuple[float,
+                                      float], rules: ReturnRules) -> tuple:
     """Checked, typed arguments shared by the two numba entry points, in
     the kernels' order: points, the grid (x_min, y_min, x_max, y_max, H, W),
     the sensor origin, then ``rules.kernel_args``."""
@@ -274,16 +274,15 @@ def _kernel_args(points_xyz: ArrayLike, grid: BEVGrid,
                          f'{sensor_origin!r}')
     grows, gcols = ground_grid_shape(grid, rules.ground_cell,
                                      rules.ground_margin)
-    return (points, grid.x_min, grid.y_min, grid.x_max, grid.y_max, grid.h,
-            grid.w, float(sensor_origin[0]), float(sensor_origin[1]),
-            *rules.kernel_args(grows, gcols))
+    return (points, grid.x_min, grid.y_min, grid.x_max,
+            grid.y_max, grid.h, grid.w, float(sensor_origin[0]),
+            float(sensor_origin[1]), *rules.kernel_args(grows, gcols))
 
 
-def classify_returns(
-        points_xyz: ArrayLike,
-        bev_grid: GridLike,
-        sensor_origin: Tuple[float, float] = (0.0, 0.0),
-        rules: RulesLike = None) -> Tuple[np.ndarray, ...]:
+def classify_returns(points_xyz: ArrayLike,
+                     bev_grid: GridLike,
+                     sensor_origin: Tuple[float, float] = (0.0, 0.0),
+                     rules: RulesLike = None) -> Tuple[np.ndarray, ...]:
     """Valid-return test and ground/obstacle class of every LiDAR return.
 
     Args:
@@ -332,6 +331,6 @@ def build_evidence_map(points_xyz: ArrayLike,
     grid = BEVGrid.build(bev_grid)
     args = _kernel_args(points_xyz, grid, sensor_origin,
                         ReturnRules.build(rules))
-    (u0, ), (v0, ) = grid.to_cell_units(np.array([sensor_origin[0]]),
-                                        np.array([sensor_origin[1]]))
+    (u0, ), (v0, ) = grid.to_cell_units(
+        np.array([sensor_origin[0]]), np.array([sensor_origin[1]]))
     return _evidence_fused(*args[:9], float(u0), float(v0), *args[9:])

@@ -5,8 +5,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch.utils.data
-from mmdet3d.registry import TRANSFORMS
 
+from mmdet3d.registry import TRANSFORMS
 from projects.paver.datasets.transforms import ActionSampler
 from projects.paver.ops.action_rollout import (control_families,
                                                ego_poses_to_lidar,
@@ -46,7 +46,8 @@ def test_speed_never_negative_and_psi_is_w_t_dt():
     np.testing.assert_allclose(stopped[0, :, 3], [0, 0, 0, 0])
     np.testing.assert_allclose(stopped[0, :, 0], [0, 0, 0, 0])
     # a negative speed is clamped to standing still
-    assert (rollout_controls(-1.0, np.zeros(1), np.zeros(1), 2, 0.5) == 0).all()
+    assert (rollout_controls(-1.0, np.zeros(1), np.zeros(1), 2,
+                             0.5) == 0).all()
 
 
 def test_families_are_tiled_over_slots():
@@ -62,21 +63,24 @@ def test_families_are_tiled_over_slots():
 def test_lidar_poses_on_the_real_frame(nuscenes_demo_info):
     lidar2ego = np.array(
         nuscenes_demo_info['data_list'][0]['lidar_points']['lidar2ego'])
-    sampler = ActionSampler(accels=(0.0, ), yaw_rates=(0.0, 0.3), num_slots=2,
-                            test_mode=True)
+    sampler = ActionSampler(
+        accels=(0.0, ), yaw_rates=(0.0, 0.3), num_slots=2, test_mode=True)
     out = sampler(_results(speed=8.0, lidar2ego=lidar2ego))
     states = out['action_states'].astype(np.float64)
     centers, headings = out['action_centers'], out['action_headings']
     # independent inverse of a rigid transform: R^T (p - t)
     rot, trans = lidar2ego[:3, :3], lidar2ego[:3, 3]
-    ego = np.concatenate([states[..., :2], np.zeros(states.shape[:2] + (1, ))],
-                         -1)
-    np.testing.assert_allclose(centers, ((ego - trans) @ rot)[..., :2],
-                               atol=1e-4)
-    d = np.stack([np.cos(states[..., 2]), np.sin(states[..., 2]),
-                  np.zeros(states.shape[:2])], -1) @ rot
-    np.testing.assert_allclose(headings, np.arctan2(d[..., 1], d[..., 0]),
-                               atol=1e-5)
+    ego = np.concatenate(
+        [states[..., :2], np.zeros(states.shape[:2] + (1, ))], -1)
+    np.testing.assert_allclose(
+        centers, ((ego - trans) @ rot)[..., :2], atol=1e-4)
+    d = np.stack([
+        np.cos(states[..., 2]),
+        np.sin(states[..., 2]),
+        np.zeros(states.shape[:2])
+    ], -1) @ rot
+    np.testing.assert_allclose(
+        headings, np.arctan2(d[..., 1], d[..., 0]), atol=1e-5)
     # straight ahead goes to LiDAR +y with heading ~ +90 deg
     straight = centers[0]
     assert np.all(np.diff(straight[:, 1]) > 3.9)  # 8 m/s * 0.5 s
@@ -84,31 +88,30 @@ def test_lidar_poses_on_the_real_frame(nuscenes_demo_info):
     np.testing.assert_allclose(headings[0], math.pi / 2, atol=0.01)
     # the ego origin (rear axle) is 0.944 m behind the LiDAR, and the pose
     # is taken on the ground, 1.84 m below a sensor pitched by 0.0242 rad
-    assert straight[0, 1] == pytest.approx(4.0 - 0.944 + 1.84 * 0.0242,
-                                           abs=0.005)
+    assert straight[0, 1] == pytest.approx(
+        4.0 - 0.944 + 1.84 * 0.0242, abs=0.005)
     # a left turn (w > 0) bends towards LiDAR -x
     assert centers[1, -1, 0] < -1.0
     assert headings[1, -1] > math.pi / 2
 
 
 def test_ego_to_lidar_round_trip_with_the_inverse():
-    states = rollout_controls(5.0, np.array([0.5, -1.0]), np.array([0.1,
-                                                                    -0.2]), 6,
-                              0.5)
+    states = rollout_controls(5.0, np.array([0.5, -1.0]),
+                              np.array([0.1, -0.2]), 6, 0.5)
     centers, headings = ego_poses_to_lidar(states, LIDAR2EGO_90)
     # exact 90 deg mount: LiDAR (x, y) = (-y_ego, x_ego - 0.94)
     np.testing.assert_allclose(centers[..., 0], -states[..., 1], atol=1e-12)
-    np.testing.assert_allclose(centers[..., 1], states[..., 0] - 0.94,
-                               atol=1e-12)
-    np.testing.assert_allclose(headings, states[..., 2] + math.pi / 2,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        centers[..., 1], states[..., 0] - 0.94, atol=1e-12)
+    np.testing.assert_allclose(
+        headings, states[..., 2] + math.pi / 2, atol=1e-12)
     with pytest.raises(ValueError, match='lidar2ego'):
         ego_poses_to_lidar(states, np.eye(3))
 
 
 def test_outputs_shapes_dtypes_and_registry():
-    sampler = TRANSFORMS.build(dict(type='ActionSampler', num_slots=7,
-                                    num_steps=5))
+    sampler = TRANSFORMS.build(
+        dict(type='ActionSampler', num_slots=7, num_steps=5))
     out = sampler(_results())
     assert out['action_states'].shape == (7, 5, 4)
     assert out['action_centers'].shape == (7, 5, 2)
@@ -151,6 +154,7 @@ def test_noise_differs_between_epochs_and_workers(monkeypatch):
     sampler = ActionSampler(seed=0)
     first, second = _controls(sampler), _controls(sampler)
     assert not np.allclose(first, second)
+
     # Workers re-created every epoch start from a fresh copy (visit 0 again)
     # but torch gives them a new seed (base_seed + worker id) each epoch.
 
@@ -191,12 +195,15 @@ def test_speed_and_lidar2ego_inputs():
     with pytest.raises(KeyError, match='ego_speed'):
         sampler(_results(speed=float('nan')))
     fallback = ActionSampler(test_mode=True, default_speed=5.0)
-    out = fallback(dict(token='t', ego_speed=float('nan'),
-                        lidar2ego=LIDAR2EGO_90))
+    out = fallback(
+        dict(token='t', ego_speed=float('nan'), lidar2ego=LIDAR2EGO_90))
     assert out['action_states'][0, 0, 3] == pytest.approx(5.0 - 2.0 * 0.5)
     # mmdet3d info layout
-    out = sampler(dict(token='t', ego_speed=2.0,
-                       lidar_points=dict(lidar2ego=LIDAR2EGO_90.tolist())))
+    out = sampler(
+        dict(
+            token='t',
+            ego_speed=2.0,
+            lidar_points=dict(lidar2ego=LIDAR2EGO_90.tolist())))
     assert np.isfinite(out['action_centers']).all()
     with pytest.raises(KeyError, match='lidar2ego'):
         sampler(dict(token='t', ego_speed=2.0))
@@ -221,8 +228,8 @@ class _SameTokenDataset(torch.utils.data.Dataset):
 
 def _two_epochs(torch_seed: int) -> list:
     torch.manual_seed(torch_seed)  # what mmengine's randomness.seed does
-    loader = torch.utils.data.DataLoader(_SameTokenDataset(), batch_size=None,
-                                         num_workers=2)
+    loader = torch.utils.data.DataLoader(
+        _SameTokenDataset(), batch_size=None, num_workers=2)
     return [np.stack([x.numpy() for x in loader]) for _ in range(2)]
 
 

@@ -3,9 +3,9 @@ obstacles), LiDARPoints input, and bad input."""
 import numpy as np
 import pytest
 import torch
+
 from mmdet3d.registry import TRANSFORMS
 from mmdet3d.structures.points import LiDARPoints
-
 from projects.paver.datasets.transforms import LidarEvidenceTransform
 from projects.paver.ops.evidence_map import build_evidence_map
 from projects.paver.ops.return_rules import ReturnRules
@@ -16,6 +16,7 @@ PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
 
 def _grid(hw):
     return BEVGrid(PCR, hw)
+
 
 OBSTACLE_LABELS = (0, 1, 2, 3, 4, 9)  # vehicles and barrier
 
@@ -57,8 +58,8 @@ def test_real_sweep_road_free_obstacles_occupied(nuscenes_demo_sweep,
     near_object = np.zeros(len(pts), bool)
     for ins in instances:
         near_object |= _in_box(pts, ins['bbox_3d'], margin=0.5)
-    object_cells = set(zip(row[near_object & inside],
-                           col[near_object & inside]))
+    object_cells = set(
+        zip(row[near_object & inside], col[near_object & inside]))
     road = ((pts[:, 4] >= 18) & (pts[:, 4] <= 20) & (pts[:, 0] >= -8)
             & (pts[:, 0] <= 5) & (pts[:, 1] >= 12) & (pts[:, 1] <= 22)
             & inside & ~near_object)
@@ -102,11 +103,10 @@ def test_transform_matches_the_op_for_each_input_type(nuscenes_demo_sweep):
             type='LidarEvidenceTransform',
             bev_grid=dict(point_cloud_range=list(PCR), bev_hw=(50, 40))))
     ref = build_evidence_map(nuscenes_demo_sweep[:, :3], _grid((50, 40)))
-    for points in (nuscenes_demo_sweep,
-                   torch.from_numpy(nuscenes_demo_sweep),
-                   LiDARPoints(torch.from_numpy(nuscenes_demo_sweep),
-                               points_dim=5),
-                   nuscenes_demo_sweep.astype(np.float64)):
+    for points in (nuscenes_demo_sweep, torch.from_numpy(nuscenes_demo_sweep),
+                   LiDARPoints(
+                       torch.from_numpy(nuscenes_demo_sweep),
+                       points_dim=5), nuscenes_demo_sweep.astype(np.float64)):
         out = t(dict(points=points))['evidence_map']
         np.testing.assert_array_equal(out, ref)
     assert 'bev_hw=(50, 40)' in repr(t) and 'obstacle_height=0.3' in repr(t)
@@ -121,28 +121,33 @@ def test_rules_and_sensor_origin_reach_the_op(nuscenes_demo_sweep):
             sensor_origin=(0.5, -0.5),
             rules=rules))
     assert t.rules == ReturnRules(**rules)
-    ref = build_evidence_map(nuscenes_demo_sweep, _grid((100, 100)),
-                             sensor_origin=(0.5, -0.5), rules=rules)
+    ref = build_evidence_map(
+        nuscenes_demo_sweep,
+        _grid((100, 100)),
+        sensor_origin=(0.5, -0.5),
+        rules=rules)
     out = t(dict(points=nuscenes_demo_sweep))['evidence_map']
     np.testing.assert_array_equal(out, ref)
-    default = LidarEvidenceTransform(_grid((100, 100)))(
-        dict(points=nuscenes_demo_sweep))['evidence_map']
+    default = LidarEvidenceTransform(_grid(
+        (100, 100)))(dict(points=nuscenes_demo_sweep))['evidence_map']
     assert (out != default).any()
     with pytest.raises(ValueError, match='obstacle_height'):
         LidarEvidenceTransform(_grid((10, 10)), rules=dict(obstacle_height=9.))
 
 
-@pytest.mark.parametrize('points', [
-    np.zeros((0, 5), np.float32),
-    np.array([[0.3, 0.4, -0.3, 1, 0], [0.0, 0.0, 0.0, 0, 0],
-              [0.5, 2.5, -0.9, 3, 5]], np.float32),  # roof, zero, bonnet
-    np.array([[np.nan, 8.0, -1.8, 0, 0], [np.inf, 3.0, -1.5, 0, 0],
-              [5.0, -np.inf, -1.0, 0, 0]], np.float32),
-])
+@pytest.mark.parametrize(
+    'points',
+    [
+        np.zeros((0, 5), np.float32),
+        np.array([[0.3, 0.4, -0.3, 1, 0], [0.0, 0.0, 0.0, 0, 0],
+                  [0.5, 2.5, -0.9, 3, 5]], np.float32),  # roof, zero, bonnet
+        np.array([[np.nan, 8.0, -1.8, 0, 0], [np.inf, 3.0, -1.5, 0, 0],
+                  [5.0, -np.inf, -1.0, 0, 0]], np.float32),
+    ])
 def test_bad_input_all_unknown(points):
     t = LidarEvidenceTransform(bev_grid=_grid((200, 200)))
-    emap = t(dict(points=LiDARPoints(torch.from_numpy(points), points_dim=5)))[
-        'evidence_map']
+    emap = t(dict(points=LiDARPoints(torch.from_numpy(points),
+                                     points_dim=5)))['evidence_map']
     assert emap.shape == (200, 200) and (emap == UNKNOWN).all()
 
 

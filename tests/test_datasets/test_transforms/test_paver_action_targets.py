@@ -5,8 +5,8 @@ import os.path as osp
 
 import numpy as np
 import pytest
-from mmdet3d.registry import TRANSFORMS
 
+from mmdet3d.registry import TRANSFORMS
 from projects.paver.datasets.transforms import (ActionSampler,
                                                 LidarEvidenceTransform,
                                                 PaverActionTargets)
@@ -28,9 +28,11 @@ def _map():
 
 def _run(centers, headings, offsets=(-1.0, 0.0, 1.0), emap=None):
     t = PaverActionTargets(bev_grid=GRID, lateral_offsets=offsets)
-    return t(dict(evidence_map=_map() if emap is None else emap,
-                  action_centers=np.asarray(centers, np.float32),
-                  action_headings=np.asarray(headings, np.float32)))
+    return t(
+        dict(
+            evidence_map=_map() if emap is None else emap,
+            action_centers=np.asarray(centers, np.float32),
+            action_headings=np.asarray(headings, np.float32)))
 
 
 def test_targets_on_a_hand_built_map():
@@ -39,18 +41,18 @@ def test_targets_on_a_hand_built_map():
     out = _run([[[3.5, 5.0], [3.5, 6.5]], [[4.5, 5.0], [8.5, 19.5]]],
                [[0.0, 0.0], [np.pi / 2, np.pi / 2]])
     q = out['query_points']
-    np.testing.assert_allclose(q[0, 0], [[3.5, 4.0], [3.5, 5.0], [3.5, 6.0]],
-                               atol=1e-6)
-    np.testing.assert_allclose(q[1, 0], [[5.5, 5.0], [4.5, 5.0], [3.5, 5.0]],
-                               atol=1e-6)
+    np.testing.assert_allclose(
+        q[0, 0], [[3.5, 4.0], [3.5, 5.0], [3.5, 6.0]], atol=1e-6)
+    np.testing.assert_allclose(
+        q[1, 0], [[5.5, 5.0], [4.5, 5.0], [3.5, 5.0]], atol=1e-6)
     # (0,0): cells (2,3) (2,3) (3,3): 2 occupied, 1 unknown
     # (0,1): y 5.5 / 6.5 / 7.5 -> cells (2,3) (3,3) (3,3)
     # (1,0): x 5.5 / 4.5 / 3.5 at y 5 -> cells (2,5) (2,4) (2,3)
     # (1,1): y 19.5 in range for all, x 9.5 / 8.5 / 7.5
-    np.testing.assert_allclose(out['risk_target'], [[2 / 3, 1 / 3],
-                                                    [1 / 3, 0.0]])
-    np.testing.assert_allclose(out['unknown_target'], [[1 / 3, 2 / 3],
-                                                       [1 / 3, 0.0]])
+    np.testing.assert_allclose(out['risk_target'],
+                               [[2 / 3, 1 / 3], [1 / 3, 0.0]])
+    np.testing.assert_allclose(out['unknown_target'],
+                               [[1 / 3, 2 / 3], [1 / 3, 0.0]])
     assert out['target_valid'].all()
     corridor = np.zeros((10, 10), bool)
     for r, c in [(2, 3), (3, 3), (2, 5), (2, 4), (9, 9), (9, 8), (9, 7)]:
@@ -64,8 +66,9 @@ def test_targets_on_a_hand_built_map():
 
 def test_grid_of_the_map_must_be_the_targets_grid():
     t = PaverActionTargets(bev_grid=GRID)
-    inputs = dict(action_centers=np.zeros((1, 1, 2), np.float32),
-                  action_headings=np.zeros((1, 1), np.float32))
+    inputs = dict(
+        action_centers=np.zeros((1, 1, 2), np.float32),
+        action_headings=np.zeros((1, 1), np.float32))
     # The evidence step's grid (results['bev_grid']) differs: say how.
     other = BEVGrid((0.0, 0.0, -2.0, 10.0, 40.0, 2.0), (10, 10))
     with pytest.raises(ValueError, match='point_cloud_range'):
@@ -97,12 +100,12 @@ def test_query_on_the_range_border_and_dropped_queries():
 
 
 def test_all_queries_out_of_range_is_invalid_and_finite():
-    out = _run([[[-5.0, -5.0], [50.0, 3.0], [np.nan, 1.0]]],
-               [[0.0, 0.0, 0.0]])
+    out = _run([[[-5.0, -5.0], [50.0, 3.0], [np.nan, 1.0]]], [[0.0, 0.0, 0.0]])
     assert not out['target_valid'].any()
     assert np.isfinite(out['risk_target']).all()
     assert np.isfinite(out['unknown_target']).all()
-    assert (out['risk_target'] == 0).all() and (out['unknown_target'] == 0).all()
+    assert (out['risk_target'] == 0).all() and (out['unknown_target']
+                                                == 0).all()
     assert not out['corridor_mask'].any()
 
 
@@ -114,12 +117,16 @@ def test_default_offsets_span_the_ego_width():
     with pytest.raises(TypeError, match='bev_grid'):
         PaverActionTargets()  # no default grid
     with pytest.raises(KeyError, match='evidence_map'):
-        t(dict(action_centers=np.zeros((1, 1, 2)),
-               action_headings=np.zeros((1, 1))))
+        t(
+            dict(
+                action_centers=np.zeros((1, 1, 2)),
+                action_headings=np.zeros((1, 1))))
     with pytest.raises(ValueError, match='action_centers'):
-        t(dict(evidence_map=np.zeros((10, 10), np.uint8),
-               action_centers=np.zeros((1, 2)),
-               action_headings=np.zeros((1, ))))
+        t(
+            dict(
+                evidence_map=np.zeros((10, 10), np.uint8),
+                action_centers=np.zeros((1, 2)),
+                action_headings=np.zeros((1, ))))
 
 
 def _pipeline(**sampler_kw):
@@ -141,8 +148,11 @@ def test_whole_target_step_on_the_real_frame(nuscenes_demo_dir,
     forward = VAD_GRID.forward_mask(lidar2ego)
     coverage = []
     for speed in (5.0, 7.5, 10.0):
-        results = dict(lidar_points=dict(lidar_path=path), token=info['token'],
-                       ego_speed=speed, lidar2ego=lidar2ego)
+        results = dict(
+            lidar_points=dict(lidar_path=path),
+            token=info['token'],
+            ego_speed=speed,
+            lidar2ego=lidar2ego)
         for t in _pipeline(seed=0):
             results = t(results)
         assert results['evidence_map'].shape == (100, 100)
@@ -166,8 +176,11 @@ def test_whole_target_step_on_the_real_frame(nuscenes_demo_dir,
 
 
 def test_empty_sweep_gives_unknown_targets():
-    results = dict(points=np.zeros((0, 5), np.float32), token='t',
-                   ego_speed=6.0, lidar2ego=np.eye(4))
+    results = dict(
+        points=np.zeros((0, 5), np.float32),
+        token='t',
+        ego_speed=6.0,
+        lidar2ego=np.eye(4))
     for t in [
             LidarEvidenceTransform(VAD_GRID),
             ActionSampler(),

@@ -1,5 +1,6 @@
-"""PaverPseudoLidarFromDepth: unprojection by hand, depth files, bad input, and
-the evidence map of the demo scene from rendered depth against the LiDAR one."""
+"""PaverPseudoLidarFromDepth: unprojection by hand, depth files, bad input,
+and the evidence map of the demo scene from rendered depth against the LiDAR
+one."""
 import copy
 import os.path as osp
 
@@ -7,20 +8,21 @@ import cv2
 import numpy as np
 import pytest
 from mmengine.config import Config
+from pyquaternion import Quaternion
 
 from mmdet3d.registry import TRANSFORMS
 from mmdet3d.structures.points import LiDARPoints
-from pyquaternion import Quaternion
-
 from projects.paver.datasets.transforms import (LidarEvidenceTransform,
                                                 PaverPseudoLidarFromDepth)
 from projects.paver.datasets.transforms.paver_pseudo_lidar_from_depth import (
     depth_path_for, unproject_depth)
 from projects.paver.structures import OCCUPIED, UNKNOWN, BEVGrid
 
-PROJECT_ROOT = osp.dirname(osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__)))))
+PROJECT_ROOT = osp.dirname(
+    osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__)))))
 PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
-CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver', 'paver_vad-tiny_4xb4-cosine-20e_nus.py')
+CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver',
+                  'paver_vad-tiny_4xb4-cosine-20e_nus.py')
 PSEUDO_CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver',
                          'paver_vad-tiny-pseudo-lidar_4xb4-cosine-20e_nus.py')
 K = np.array([[1000.0, 0.0, 800.0], [0.0, 1000.0, 450.0], [0.0, 0.0, 1.0]])
@@ -44,16 +46,18 @@ def test_unproject_by_hand():
     depth[450, 900] = 20.0  # 100 px right: x = 20 * 100 / 1000 = 2 m
     pts = unproject_depth(depth, K, LIDAR2CAM)
     # Row-major pixel order; LiDAR = camera centre + depth along +y.
-    np.testing.assert_allclose(pts, [[0.0, 11.5, -0.3], [2.0, 21.5, -0.3]],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        pts, [[0.0, 11.5, -0.3], [2.0, 21.5, -0.3]], atol=1e-5)
     # Range instead of z: the off-axis pixel's ray is longer than its z.
     pts_r = unproject_depth(depth, K, LIDAR2CAM, depth_is_range=True)
-    np.testing.assert_allclose(pts_r[1], [20 * 0.1 / np.hypot(1, 0.1),
-                                          1.5 + 20 / np.hypot(1, 0.1), -0.3],
-                               atol=1e-4)
+    np.testing.assert_allclose(
+        pts_r[1],
+        [20 * 0.1 / np.hypot(1, 0.1), 1.5 + 20 / np.hypot(1, 0.1), -0.3],
+        atol=1e-4)
     # Half-pixel sample points move the ray by 0.5 px.
     pts_c = unproject_depth(depth, K, LIDAR2CAM, pixel_center=0.5)
-    np.testing.assert_allclose(pts_c[0], [0.005, 11.5, -0.3 - 0.005], atol=1e-5)
+    np.testing.assert_allclose(
+        pts_c[0], [0.005, 11.5, -0.3 - 0.005], atol=1e-5)
 
 
 def test_round_trip_stride_and_validity():
@@ -82,8 +86,8 @@ def test_round_trip_stride_and_validity():
     mm[10, 20] = 12345
     p_mm = unproject_depth(mm, k, LIDAR2CAM, depth_scale=0.001)
     assert p_mm.shape == (1, 3)
-    np.testing.assert_allclose(_project(p_mm.astype(np.float64), k)[0],
-                               [20, 10, 12.345], atol=1e-3)
+    np.testing.assert_allclose(
+        _project(p_mm.astype(np.float64), k)[0], [20, 10, 12.345], atol=1e-3)
 
 
 def test_bad_arguments():
@@ -100,8 +104,9 @@ def test_bad_arguments():
 def test_depth_path_rule():
     assert depth_path_for('/d/samples/CAM_FRONT/a.b.jpg', '.depth.png') == \
         '/d/samples/CAM_FRONT/a.b.depth.png'
-    assert depth_path_for('/d/samples/CAM_FRONT/x.jpg', '.npy',
-                          (('/samples/', '/depth/'), )) == '/d/depth/CAM_FRONT/x.npy'
+    assert depth_path_for(
+        '/d/samples/CAM_FRONT/x.jpg', '.npy',
+        (('/samples/', '/depth/'), )) == '/d/depth/CAM_FRONT/x.npy'
 
 
 def _write_camera(folder, name: str, depth_m: np.ndarray, fmt: str) -> dict:
@@ -111,16 +116,21 @@ def _write_camera(folder, name: str, depth_m: np.ndarray, fmt: str) -> dict:
         cv2.imwrite(img_path[:-4] + '.depth.png', mm.astype(np.uint16))
     else:
         np.save(img_path[:-4] + '.depth.npy', depth_m.astype(np.float32))
-    return dict(img_path=img_path, cam2img=K_SMALL.tolist(), lidar2cam=LIDAR2CAM.tolist())
+    return dict(
+        img_path=img_path,
+        cam2img=K_SMALL.tolist(),
+        lidar2cam=LIDAR2CAM.tolist())
 
 
 def test_transform_on_depth_files(tmp_path):
     depth = np.full((90, 160), np.inf)
     depth[40:50, 70:90] = 8.0  # a wall 8 m ahead of the camera
-    images = {'CAM_A': _write_camera(tmp_path, 'a', depth, 'png'),
-              'CAM_B': _write_camera(tmp_path, 'b', depth, 'png')}
-    t = TRANSFORMS.build(dict(type='PaverPseudoLidarFromDepth', stride=2,
-                              image_size=None))
+    images = {
+        'CAM_A': _write_camera(tmp_path, 'a', depth, 'png'),
+        'CAM_B': _write_camera(tmp_path, 'b', depth, 'png')
+    }
+    t = TRANSFORMS.build(
+        dict(type='PaverPseudoLidarFromDepth', stride=2, image_size=None))
     out = t(dict(images=copy.deepcopy(images)))
     pts = out['points']
     assert isinstance(pts, LiDARPoints) and pts.tensor.shape == (2 * 50, 5)
@@ -130,40 +140,63 @@ def test_transform_on_depth_files(tmp_path):
     assert out['pseudo_lidar_counts'] == {'CAM_A': 50, 'CAM_B': 50}
     # Only one camera, a plain array, float metres in .npy files.
     images['CAM_B'] = _write_camera(tmp_path, 'b', depth, 'npy')
-    t_b = PaverPseudoLidarFromDepth(depth_suffix='.depth.npy', depth_scale=1.0,
-                                    cameras=('CAM_B', ), stride=2, image_size=None,
-                                    as_lidar_points=False)
+    t_b = PaverPseudoLidarFromDepth(
+        depth_suffix='.depth.npy',
+        depth_scale=1.0,
+        cameras=('CAM_B', ),
+        stride=2,
+        image_size=None,
+        as_lidar_points=False)
     out_b = t_b(dict(images=copy.deepcopy(images)))
     np.testing.assert_allclose(out_b['points'], arr[50:], atol=1e-5)
-    assert 'PaverPseudoLidarFromDepth(' in repr(t_b) and 'stride=2' in repr(t_b)
+    assert 'PaverPseudoLidarFromDepth(' in repr(t_b) and 'stride=2' in repr(
+        t_b)
     # A half-size map of a (90, 160) image: intrinsics scaled by 1/2, so
     # half-size pixel (c, r) is full-size image coordinate (2c, 2r).
     half = np.full((45, 80), 8.0)
     np.save(str(tmp_path / 'h.depth.npy'), half)
-    t_h = PaverPseudoLidarFromDepth(depth_suffix='.depth.npy', depth_scale=1.0,
-                                    stride=1, image_size=(90, 160))
-    out_h = t_h(dict(images={'CAM_H': dict(images['CAM_A'],
-                                           img_path=str(tmp_path / 'h.jpg'))}))
+    t_h = PaverPseudoLidarFromDepth(
+        depth_suffix='.depth.npy',
+        depth_scale=1.0,
+        stride=1,
+        image_size=(90, 160))
+    out_h = t_h(
+        dict(images={
+            'CAM_H': dict(images['CAM_A'], img_path=str(tmp_path / 'h.jpg'))
+        }))
     uvz = _project(out_h['points'].tensor.numpy()[:, :3].astype(np.float64),
                    np.asarray(images['CAM_A']['cam2img']))
     np.testing.assert_allclose(uvz[:80, 0], np.arange(80) * 2.0, atol=2e-3)
     np.testing.assert_allclose(uvz[::80, 1], np.arange(45) * 2.0, atol=2e-3)
     np.save(str(tmp_path / 'h.depth.npy'), np.full((45, 40), 8.0))
     with pytest.raises(ValueError, match='uniform rescale'):
-        t_h(dict(images={'CAM_H': dict(images['CAM_A'], img_path=str(tmp_path / 'h.jpg'))}))
+        t_h(
+            dict(images={
+                'CAM_H':
+                dict(images['CAM_A'], img_path=str(tmp_path / 'h.jpg'))
+            }))
 
 
 def test_no_depth_gives_no_points_and_an_unknown_map(tmp_path):
-    images = {'CAM_A': _write_camera(tmp_path, 'a', np.full((90, 160), np.inf), 'png')}
+    images = {
+        'CAM_A': _write_camera(tmp_path, 'a', np.full((90, 160), np.inf),
+                               'png')
+    }
     out = PaverPseudoLidarFromDepth(image_size=None)(dict(images=images))
     assert out['points'].tensor.shape == (0, 5)
-    emap = LidarEvidenceTransform(BEVGrid(PCR, (100, 100)))(out)['evidence_map']
+    emap = LidarEvidenceTransform(BEVGrid(PCR,
+                                          (100, 100)))(out)['evidence_map']
     assert emap.shape == (100, 100) and np.all(emap == UNKNOWN)
 
 
 def test_missing_file_camera_or_key(tmp_path):
-    images = {'CAM_A': dict(img_path=str(tmp_path / 'none.jpg'), cam2img=K.tolist(),
-                            lidar2cam=LIDAR2CAM.tolist())}
+    images = {
+        'CAM_A':
+        dict(
+            img_path=str(tmp_path / 'none.jpg'),
+            cam2img=K.tolist(),
+            lidar2cam=LIDAR2CAM.tolist())
+    }
     with pytest.raises(FileNotFoundError, match='none.depth.png'):
         PaverPseudoLidarFromDepth()(dict(images=images))
     with pytest.raises(KeyError, match='CAM_FRONT'):
@@ -173,17 +206,24 @@ def test_missing_file_camera_or_key(tmp_path):
     (tmp_path / 'x.depth.bmp').write_bytes(b'')
     with pytest.raises(ValueError, match='unsupported extension'):
         PaverPseudoLidarFromDepth(depth_suffix='.depth.bmp')(
-            dict(images={'CAM_A': dict(images['CAM_A'], img_path=str(tmp_path / 'x.jpg'))}))
+            dict(images={
+                'CAM_A':
+                dict(images['CAM_A'], img_path=str(tmp_path / 'x.jpg'))
+            }))
 
 
 # ------------------------------------------------------------ the demo scene
-def _box_cells(meta: dict, frame: int, grid: BEVGrid, margin: float = 0.35) -> np.ndarray:
+def _box_cells(meta: dict,
+               frame: int,
+               grid: BEVGrid,
+               margin: float = 0.35) -> np.ndarray:
     """Cells whose centre lies in an annotated box footprint grown by
     ``margin`` (m): half a Tiny cell diagonal, since returns on a box face
     can fall in a cell whose centre is just outside the box."""
     x, y = grid.cell_centers()
     lidar2ego = np.asarray(meta['calibration']['LIDAR_TOP']['sensor2ego'])
-    global2lidar = np.linalg.inv(np.asarray(meta['frames'][frame]['ego2global']) @ lidar2ego)
+    global2lidar = np.linalg.inv(
+        np.asarray(meta['frames'][frame]['ego2global']) @ lidar2ego)
     cells = np.zeros(grid.bev_hw, bool)
     for inst in meta['instances']:
         width, length, _ = inst['size']
@@ -191,11 +231,13 @@ def _box_cells(meta: dict, frame: int, grid: BEVGrid, margin: float = 0.35) -> n
             if ann['frame'] != frame:
                 continue
             c = global2lidar[:3, :3] @ ann['translation'] + global2lidar[:3, 3]
-            rot = global2lidar[:3, :3] @ Quaternion(ann['rotation']).rotation_matrix
+            rot = global2lidar[:3, :3] @ Quaternion(
+                ann['rotation']).rotation_matrix
             yaw = np.arctan2(rot[1, 0], rot[0, 0])
             lx = np.cos(yaw) * (x - c[0]) + np.sin(yaw) * (y - c[1])
             ly = -np.sin(yaw) * (x - c[0]) + np.cos(yaw) * (y - c[1])
-            cells |= (np.abs(lx) <= length / 2 + margin) & (np.abs(ly) <= width / 2 + margin)
+            cells |= (np.abs(lx) <= length / 2 + margin) & (
+                np.abs(ly) <= width / 2 + margin)
     return cells
 
 
@@ -203,7 +245,8 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
     """Cells within one cell (8-neighbourhood) of a True cell."""
     pad = np.pad(mask, 1)
     h, w = mask.shape
-    return np.any([pad[a:a + h, b:b + w] for a in range(3) for b in range(3)], 0)
+    return np.any([pad[a:a + h, b:b + w] for a in range(3) for b in range(3)],
+                  0)
 
 
 def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
@@ -219,9 +262,14 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     shift by up to 0.3 m, one Tiny cell in x) and box faces seen at other
     angles end in neighbouring cells."""
     from mmdet3d.registry import DATASETS
-    root, meta, infos = demo_scene['root'], demo_scene['meta'], demo_scene['infos_val']
-    dataset = DATASETS.build(dict(type='PaverNuScenesDataset', ann_file=infos,
-                                  data_root=root, pipeline=[]))
+    root, meta, infos = demo_scene['root'], demo_scene['meta'], demo_scene[
+        'infos_val']
+    dataset = DATASETS.build(
+        dict(
+            type='PaverNuScenesDataset',
+            ann_file=infos,
+            data_root=root,
+            pipeline=[]))
     frame_of = {fr['sample_token']: k for k, fr in enumerate(meta['frames'])}
     # The LiDAR steps of the main config against the pseudo-LiDAR config's.
     steps = {}
@@ -231,7 +279,8 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     load = TRANSFORMS.build(steps['LoadPointsFromFile'][0])
     pseudo = TRANSFORMS.build(steps['PaverPseudoLidarFromDepth'][0])
     evidence_cfg, evidence_cfg_pseudo = steps['LidarEvidenceTransform']
-    assert evidence_cfg == evidence_cfg_pseudo  # the rest of the pipeline unchanged
+    # the rest of the pipeline unchanged
+    assert evidence_cfg == evidence_cfg_pseudo
     evidence = TRANSFORMS.build(evidence_cfg)
     grid = BEVGrid.build(evidence_cfg['bev_grid'])
     n_lidar = n_hit = n_pseudo = n_pseudo_hit = 0
@@ -240,10 +289,12 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
         info = dataset.get_data_info(idx)
         e_lidar = evidence(load(copy.deepcopy(info)))['evidence_map']
         out = pseudo(copy.deepcopy(info))
-        assert sum(out['pseudo_lidar_counts'].values()) == len(out['points']) > 50000
+        assert sum(out['pseudo_lidar_counts'].values()) == len(
+            out['points']) > 50000
         e_pseudo = evidence(out)['evidence_map']
         boxes = _box_cells(meta, frame_of[info['token']], grid)
-        occ_l, occ_p = (e_lidar == OCCUPIED) & boxes, (e_pseudo == OCCUPIED) & boxes
+        occ_l, occ_p = (e_lidar == OCCUPIED) & boxes, (e_pseudo
+                                                       == OCCUPIED) & boxes
         n_lidar += occ_l.sum()
         n_hit += (occ_l & _dilate(e_pseudo == OCCUPIED)).sum()
         n_pseudo += occ_p.sum()
@@ -253,7 +304,8 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     recall, precision = n_hit / n_lidar, n_pseudo_hit / n_pseudo
     assert recall >= 0.90, f'LiDAR box cells reproduced: {recall:.3f}'
     # Measured 93.5 %: the cameras also see box sides the LiDAR does not.
-    assert precision >= 0.85, f'pseudo box cells near LiDAR ones: {precision:.3f}'
+    assert precision >= 0.85, \
+        f'pseudo box cells near LiDAR ones: {precision:.3f}'
     # Whole maps (unknown / free / occupied) agree on most cells (93.2-97.7 %).
     assert min(agree) >= 0.9, agree
     print(f'pseudo-LiDAR: recall@1 {recall:.4f}, precision@1 {precision:.4f}, '

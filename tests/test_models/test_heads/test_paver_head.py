@@ -45,8 +45,9 @@ def test_no_action_state_first_layer_takes_cp():
     head = build_head(**VARIANTS['10K'], use_action_state=False)
     assert head.mlp[0].in_features == 16
     assert num_params(head) == 256 + 4112 + (16 * 256 + 256) + 514
-    out = head(torch.randn(1, 256, 4, 4), torch.zeros(1, 2, 3, 2),
-               torch.zeros(1, 2, 3, 4), torch.zeros(1, 4, 4, dtype=torch.bool))
+    out = head(
+        torch.randn(1, 256, 4, 4), torch.zeros(1, 2, 3, 2),
+        torch.zeros(1, 2, 3, 4), torch.zeros(1, 4, 4, dtype=torch.bool))
     assert out[0].shape == (1, 2, 3)
 
 
@@ -70,8 +71,12 @@ def test_mask_changes_only_corridor_cells_and_leaves_f_untouched():
 def _identity_head(channels: int = 2, **kwargs):
     """Projector = identity on ``channels`` so z is F sampled."""
     kwargs.setdefault('hw', (20, 10))
-    head = build_head(in_channels=channels, proj_channels=channels,
-                      hidden_channels=8, use_mask=False, **kwargs)
+    head = build_head(
+        in_channels=channels,
+        proj_channels=channels,
+        hidden_channels=8,
+        use_mask=False,
+        **kwargs)
     with torch.no_grad():
         head.projector.weight.copy_(torch.eye(channels)[:, :, None, None])
         head.projector.bias.zero_()
@@ -88,8 +93,9 @@ def test_sampling_geometry_rows_y_cols_x_align_corners_false():
     rows = torch.arange(bev_h, dtype=torch.float64)
     xc = PC_RANGE[0] + (cols + 0.5) * dx
     yc = PC_RANGE[1] + (rows + 0.5) * dy
-    feats = torch.stack([xc[None, :].expand(bev_h, bev_w),
-                         yc[:, None].expand(bev_h, bev_w)])[None].float()
+    feats = torch.stack(
+        [xc[None, :].expand(bev_h, bev_w),
+         yc[:, None].expand(bev_h, bev_w)])[None].float()
     head = _identity_head()
     proj = head.projector(feats)
     # Cell (row 3, col 7) centre, and two arbitrary interior points.
@@ -110,15 +116,16 @@ def test_grid_formula_edges():
     head = build_head()
     c = torch.tensor([[-15., -30.], [15., 30.], [0., 0.]])
     g = head.centers_to_grid(c)
-    torch.testing.assert_close(g, torch.tensor([[-1., -1.], [1., 1.],
-                                                [0., 0.]]))
+    torch.testing.assert_close(g, torch.tensor([[-1., -1.], [1., 1.], [0.,
+                                                                       0.]]))
 
 
 def _toy_inputs(bs=2, s=3, t=4, hw=(10, 8), seed=0):
     g = torch.Generator().manual_seed(seed)
     feats = torch.randn(bs, 256, *hw, generator=g, requires_grad=True)
-    centers = torch.rand(bs, s, t, 2, generator=g) * torch.tensor(
-        [30., 60.]) + torch.tensor([-15., -30.])
+    centers = torch.rand(
+        bs, s, t, 2, generator=g) * torch.tensor([30., 60.]) + torch.tensor(
+            [-15., -30.])
     states = torch.randn(bs, s, t, 4, generator=g)
     mask = torch.rand(bs, *hw, generator=g) > 0.5
     risk = torch.rand(bs, s, t, generator=g)
@@ -203,22 +210,23 @@ def test_sampling_follows_a_non_default_grid():
     """50 x 40 cells over x [-10, 10), y [-20, 20) (0.5 m x 0.8 m): the head
     samples F at the cell holding each centre, the grid's own geometry."""
     grid = BEVGrid((-10., -20., -2., 10., 20., 2.), (50, 40))
-    head = _identity_head(channels=1, hw=grid.bev_hw,
-                          pc_range=grid.point_cloud_range)
+    head = _identity_head(
+        channels=1, hw=grid.bev_hw, pc_range=grid.point_cloud_range)
     assert head.bev_grid == grid
-    feats = torch.arange(grid.num_cells, dtype=torch.float32).view(
-        1, 1, *grid.bev_hw)
+    feats = torch.arange(
+        grid.num_cells, dtype=torch.float32).view(1, 1, *grid.bev_hw)
     # F holds each cell's index q = row * W + col; sample three cell centres,
     # then check the outer edges map to -1 / 1.
     x, y = grid.cell_centers()
     cells = [(0, 0), (7, 3), (49, 39)]
     pts = torch.tensor([[x[r, c], y[r, c]] for r, c in cells],
                        dtype=torch.float32).view(1, 3, 1, 2)
-    z = F.grid_sample(head.projector(feats),
-                      head.centers_to_grid(pts).view(1, 3, 1, 2),
-                      align_corners=False).flatten()
-    np.testing.assert_allclose(z.detach().numpy(),
-                               [r * 40 + c for r, c in cells], atol=1e-3)
+    z = F.grid_sample(
+        head.projector(feats),
+        head.centers_to_grid(pts).view(1, 3, 1, 2),
+        align_corners=False).flatten()
+    np.testing.assert_allclose(
+        z.detach().numpy(), [r * 40 + c for r, c in cells], atol=1e-3)
     torch.testing.assert_close(
         head.centers_to_grid(torch.tensor([[-10., -20.], [10., 20.]])),
         torch.tensor([[-1., -1.], [1., 1.]]))
@@ -227,7 +235,8 @@ def test_sampling_follows_a_non_default_grid():
 def test_features_off_the_grid_and_no_grid_raise():
     head = build_head(hw=(10, 8))
     with pytest.raises(ValueError, match=r'\(B, C, 10, 8\)'):
-        head(torch.randn(1, 256, 8, 10), torch.zeros(1, 2, 3, 2),
-             torch.zeros(1, 2, 3, 4), torch.zeros(1, 8, 10, dtype=torch.bool))
+        head(
+            torch.randn(1, 256, 8, 10), torch.zeros(1, 2, 3, 2),
+            torch.zeros(1, 2, 3, 4), torch.zeros(1, 8, 10, dtype=torch.bool))
     with pytest.raises(TypeError, match='bev_grid'):
         MODELS.build(dict(type='PaverHead'))  # no default grid

@@ -85,8 +85,8 @@ model = dict(
                     ],
                     feedforward_channels=_ffn_dim_,
                     ffn_dropout=0.1,
-                    operation_order=('self_attn', 'norm', 'cross_attn',
-                                     'norm', 'ffn', 'norm'))))),
+                    operation_order=('self_attn', 'norm', 'cross_attn', 'norm',
+                                     'ffn', 'norm'))))),
     # 10K variant: 256 + 4,112 + 5,376 + 514 = 10,258 parameters.
     paver_head=dict(
         type='PaverHead',

@@ -6,8 +6,8 @@ from typing import Dict, Optional, Sequence
 
 import numpy as np
 from mmcv.transforms import BaseTransform
-from mmdet3d.registry import TRANSFORMS
 
+from mmdet3d.registry import TRANSFORMS
 from projects.paver.ops.action_rollout import (control_families,
                                                ego_poses_to_lidar,
                                                rollout_controls, tile_controls)
@@ -148,8 +148,9 @@ class ActionSampler(BaseTransform):
         wseed = _worker_seed() & ((1 << 64) - 1)
         entropy = [
             self.seed & _MASK32, (self.seed >> 32) & _MASK32,
-            zlib.crc32(token.encode('utf-8')), wseed & _MASK32,
-            wseed >> 32, visit, _rank()
+            zlib.crc32(token.encode('utf-8')), wseed & _MASK32, wseed >> 32,
+            visit,
+            _rank()
         ]
         return np.random.default_rng(np.random.SeedSequence(entropy))
 
@@ -192,8 +193,9 @@ class ActionSampler(BaseTransform):
         ``action_controls``."""
         token = str(results.get('token', results.get('sample_idx', '')))
         controls = self.controls(token)
-        states = rollout_controls(self._speed(results), controls[:, 0],
-                                  controls[:, 1], self.num_steps, self.dt)
+        states = rollout_controls(
+            self._speed(results), controls[:, 0], controls[:, 1],
+            self.num_steps, self.dt)
         centers, headings = ego_poses_to_lidar(states,
                                                self._lidar2ego(results))
         results['action_states'] = states.astype(np.float32)

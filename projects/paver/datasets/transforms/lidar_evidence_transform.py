@@ -80,8 +80,10 @@ class LidarEvidenceTransform(BaseTransform):
         self.rules = ReturnRules.build(rules)
         # Fail at build time, not in a worker: run once on no points.
         build_evidence_map(
-            np.zeros((0, 3), np.float32), self.bev_grid,
-            sensor_origin=self.sensor_origin, rules=self.rules)
+            np.zeros((0, 3), np.float32),
+            self.bev_grid,
+            sensor_origin=self.sensor_origin,
+            rules=self.rules)
 
     def transform(self, results: dict) -> dict:
         """Add ``evidence_map`` (H, W) uint8 and its ``bev_grid``."""

@@ -89,8 +89,7 @@ class PaverActionTargets(BaseTransform):
             raise ValueError("results['action_centers'] must be (S, T, 2) "
                              "and results['action_headings'] (S, T), got "
                              f'{centers.shape} and {headings.shape}')
-        queries = lateral_query_points(centers, headings,
-                                       self.lateral_offsets)
+        queries = lateral_query_points(centers, headings, self.lateral_offsets)
         risk, unknown, valid, corridor = action_targets(
             results['evidence_map'], queries, self.bev_grid)
         results['query_points'] = queries.astype(np.float32)

@@ -1,4 +1,5 @@
-"""Pseudo-LiDAR: per-camera metric depth maps unprojected to LiDAR-frame points."""
+"""Pseudo-LiDAR: per-camera metric depth maps unprojected to LiDAR-frame
+points."""
 import os.path as osp
 from typing import Dict, Optional, Sequence, Tuple
 
@@ -11,8 +12,9 @@ from mmdet3d.structures.points import LiDARPoints
 __all__ = ['PaverPseudoLidarFromDepth', 'unproject_depth', 'depth_path_for']
 
 
-def depth_path_for(img_path: str, suffix: str,
-                   replace: Sequence[Tuple[str, str]] = ()) -> str:
+def depth_path_for(
+    img_path: str, suffix: str, replace: Sequence[Tuple[str,
+                                                        str]] = ()) -> str:
     """Depth file of an image: substring replacements, then a new ending.
 
     Args:
@@ -71,7 +73,8 @@ def unproject_depth(depth: np.ndarray,
     """
     depth = np.asarray(depth)
     if depth.ndim != 2:
-        raise ValueError(f'depth map must have shape (h, w), got {depth.shape}')
+        raise ValueError(
+            f'depth map must have shape (h, w), got {depth.shape}')
     if int(stride) < 1:
         raise ValueError(f'stride must be >= 1, got {stride}')
     k = np.asarray(cam2img, dtype=np.float64)[:3, :3]
@@ -210,8 +213,9 @@ class PaverPseudoLidarFromDepth(BaseTransform):
         if int(stride) < 1:
             raise ValueError(f'stride must be >= 1, got {stride}')
         if not 0 <= min_depth < max_depth:
-            raise ValueError(f'need 0 <= min_depth < max_depth, got {min_depth}, '
-                             f'{max_depth}')
+            raise ValueError(
+                f'need 0 <= min_depth < max_depth, got {min_depth}, '
+                f'{max_depth}')
         self.depth_suffix = depth_suffix
         self.path_replace = tuple(tuple(p) for p in path_replace)
         self.depth_scale = float(depth_scale)
@@ -234,8 +238,9 @@ class PaverPseudoLidarFromDepth(BaseTransform):
         sy = depth_hw[0] / self.image_size[0]
         sx = depth_hw[1] / self.image_size[1]
         if not np.isclose(sx, sy, rtol=1e-2):
-            raise ValueError(f'depth map {path} has shape {depth_hw}, not a '
-                             f'uniform rescale of image_size {self.image_size}')
+            raise ValueError(
+                f'depth map {path} has shape {depth_hw}, not a '
+                f'uniform rescale of image_size {self.image_size}')
         # Plain row scaling, as the project rescales lidar2img for resized
         # images (docs/method.md section 8); the half-pixel term it ignores
         # is < 0.5 px.
@@ -245,22 +250,25 @@ class PaverPseudoLidarFromDepth(BaseTransform):
 
     def transform(self, results: dict) -> dict:
         if 'images' not in results:
-            raise KeyError('PaverPseudoLidarFromDepth: results has no "images" '
-                           f'(keys: {sorted(results)})')
+            raise KeyError(
+                'PaverPseudoLidarFromDepth: results has no "images" '
+                f'(keys: {sorted(results)})')
         images: Dict[str, dict] = results['images']
         cams = self.cameras or tuple(images)
         chunks, counts = [], {}
         for cam in cams:
             if cam not in images:
-                raise KeyError(f'PaverPseudoLidarFromDepth: camera {cam} not in '
-                               f'results["images"] (found {sorted(images)})')
+                raise KeyError(
+                    f'PaverPseudoLidarFromDepth: camera {cam} not in '
+                    f'results["images"] (found {sorted(images)})')
             info = images[cam]
             path = depth_path_for(info['img_path'], self.depth_suffix,
                                   self.path_replace)
             depth = _load_depth(path, self.npz_key)
             if depth.ndim != 2:
-                raise ValueError(f'depth map {path} must have shape (h, w), got '
-                                 f'{depth.shape}')
+                raise ValueError(
+                    f'depth map {path} must have shape (h, w), got '
+                    f'{depth.shape}')
             k = self._intrinsics_for(info['cam2img'], depth.shape, path)
             pts = unproject_depth(depth, k, np.asarray(info['lidar2cam']),
                                   self.stride, self.min_depth, self.max_depth,
@@ -268,20 +276,24 @@ class PaverPseudoLidarFromDepth(BaseTransform):
                                   self.depth_scale)
             chunks.append(pts)
             counts[cam] = int(pts.shape[0])
-        xyz = (np.concatenate(chunks) if chunks else np.zeros((0, 3), np.float32))
+        xyz = (
+            np.concatenate(chunks) if chunks else np.zeros((0, 3), np.float32))
         points = np.zeros((xyz.shape[0], 5), dtype=np.float32)
         points[:, :3] = xyz
-        results['points'] = (LiDARPoints(points, points_dim=5)
-                             if self.as_lidar_points else points)
+        results['points'] = (
+            LiDARPoints(points, points_dim=5)
+            if self.as_lidar_points else points)
         results['pseudo_lidar_counts'] = counts
         return results
 
     def __repr__(self) -> str:
-        return (f'{self.__class__.__name__}(depth_suffix={self.depth_suffix!r}, '
-                f'path_replace={self.path_replace}, depth_scale={self.depth_scale}, '
-                f'cameras={self.cameras}, stride={self.stride}, '
-                f'min_depth={self.min_depth}, max_depth={self.max_depth}, '
-                f'pixel_center={self.pixel_center}, '
-                f'depth_is_range={self.depth_is_range}, '
-                f'image_size={self.image_size}, '
-                f'as_lidar_points={self.as_lidar_points})')
+        return (
+            f'{self.__class__.__name__}(depth_suffix={self.depth_suffix!r}, '
+            f'path_replace={self.path_replace}, '
+            f'depth_scale={self.depth_scale}, '
+            f'cameras={self.cameras}, stride={self.stride}, '
+            f'min_depth={self.min_depth}, max_depth={self.max_depth}, '
+            f'pixel_center={self.pixel_center}, '
+            f'depth_is_range={self.depth_is_range}, '
+            f'image_size={self.image_size}, '
+            f'as_lidar_points={self.as_lidar_points})')

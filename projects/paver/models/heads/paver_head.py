@@ -130,9 +130,12 @@ class PaverHead(BaseModule):
         gx, gy = self.bev_grid.to_grid_sample(centers[..., 0], centers[..., 1])
         return torch.stack([gx, gy], -1)
 
-    def forward(self, bev_feats: Tensor, centers: Tensor, states: Tensor,
-                corridor_mask: Optional[Tensor] = None
-                ) -> Tuple[Tensor, Tensor]:
+    def forward(
+            self,
+            bev_feats: Tensor,
+            centers: Tensor,
+            states: Tensor,
+            corridor_mask: Optional[Tensor] = None) -> Tuple[Tensor, Tensor]:
         """Risk and unknown logits per action state.
 
         Args:
@@ -176,9 +179,12 @@ class PaverHead(BaseModule):
         dtype = torch.promote_types(feats.dtype, torch.float32)
         grid = self.centers_to_grid(centers.to(dtype)).view(
             bs, num_s * num_t, 1, 2)
-        z = F.grid_sample(feats.to(dtype), grid, mode='bilinear',
-                          padding_mode='zeros',
-                          align_corners=False)  # (B, C_p, S*T, 1)
+        z = F.grid_sample(
+            feats.to(dtype),
+            grid,
+            mode='bilinear',
+            padding_mode='zeros',
+            align_corners=False)  # (B, C_p, S*T, 1)
         z = z.squeeze(-1).transpose(1, 2)  # (B, S*T, C_p)
         if self.use_action_state:
             states = torch.nan_to_num(states, nan=0., posinf=0., neginf=0.)
