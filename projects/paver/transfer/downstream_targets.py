@@ -2,10 +2,11 @@
 
 A target is declarative: the repository and config it mirrors, the
 encoder numbers (:class:`EncoderSpec`, from which every key and shape
-follows), and how its checkpoint names the encoder when they are not
-PAVER's (``key_map``). Adding a downstream model is one more entry in
-:data:`TARGETS`; the export, the inspect tool and the initialiser read it
-from there.
+follows), the numbers of its inputs (:class:`InputContract`: range,
+normalisation, scale, camera order...), and how its checkpoint names the
+encoder when they are not PAVER's (``key_map``). Adding a downstream model
+is one more entry in :data:`TARGETS`; the export and the inspect tool read
+it from there.
 
 Standard library only.
 """
@@ -13,6 +14,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
+from .contract import IMAGENET_RGB, InputContract, contract_table
 from .encoder_spec import EncoderSpec, Shape, expected_keys
 
 
@@ -26,6 +28,8 @@ class DownstreamTarget:
         config (str): The downstream config file it mirrors, relative to
             ``repo``.
         spec (EncoderSpec): The encoder numbers of that config.
+        inputs (InputContract, optional): The input numbers of that
+            config; None when not established.
         key_map (tuple[tuple[str, str]]): ``(paver_prefix,
             downstream_prefix)`` renames, first match wins; empty when the
             downstream checkpoint uses PAVER's (= VAD's) names.
@@ -36,6 +40,7 @@ class DownstreamTarget:
     repo: str
     config: str
     spec: EncoderSpec
+    inputs: Optional[InputContract] = None
     key_map: Tuple[Tuple[str, str], ...] = ()
     notes: str = ''
 
@@ -46,14 +51,33 @@ class DownstreamTarget:
                 return dst + key[len(src):]
         return key
 
+    def contract(self) -> 'OrderedDict[str, object]':
+        """The downstream config's contract (see :func:`contract_table`)."""
+        return contract_table(self.spec, self.inputs)
+
     def expected_keys(self) -> 'OrderedDict[str, Shape]':
         """Downstream key -> shape of every exported tensor, in order."""
         return OrderedDict((self.downstream_key(k), s)
                            for k, s in expected_keys(self.spec).items())
 
 
+# x [-15, 15), y [-30, 30), z [-2, 2): VAD's and GenAD's nuScenes configs.
+_NUS_RANGE = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
 _VAD_NOTES = ("names and shapes are hustvl/VAD's (VADHead + VADPerception"
-              'Transformer), which PAVER\'s state dict uses as is')
+              "Transformer), which PAVER's state dict uses as is; the "
+              'config at HEAD normalises ImageNet RGB, while VAD\'s '
+              'docs/train_eval.md says its released weights used BGR std 1')
+_GENAD_NOTES = (
+    'names checked in wzzheng/GenAD (commit b16667f) and equal to VAD\'s: '
+    'GenADHead is an mmdet DETRHead (positional_encoding = Learned'
+    'PositionalEncoding row_embed/col_embed, transformer) with '
+    'bev_embedding; GenADPerceptionTransformer has level_embeds '
+    '(num_feature_levels=4), cams_embeds (num_cams=6), can_bus_mlp '
+    '(Linear 18->128, ReLU, Linear 128->256, ReLU, norm) and encoder '
+    '(BEVFormerEncoder of BEVFormerLayer: attentions.0 '
+    'TemporalSelfAttention, attentions.1 SpatialCrossAttention.'
+    'deformable_attention MSDeformableAttention3D + output_proj, ffns, '
+    'norms); the encoder is VAD-Tiny\'s, inputs ImageNet RGB')
 
 #: Every downstream target by name.
 TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
@@ -67,6 +91,9 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
             num_layers=3,
             num_levels=1,
             backbone_out_indices=(3, )),
+        inputs=InputContract(
+            point_cloud_range=_NUS_RANGE, img_norm=IMAGENET_RGB,
+            img_scale=0.4),
         notes=_VAD_NOTES),
     DownstreamTarget(
         name='vad-base',
@@ -78,7 +105,24 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
             num_layers=6,
             num_levels=4,
             backbone_out_indices=(1, 2, 3)),
+        inputs=InputContract(
+            point_cloud_range=_NUS_RANGE, img_norm=IMAGENET_RGB,
+            img_scale=0.8),
         notes=_VAD_NOTES),
+    DownstreamTarget(
+        name='genad',
+        repo='wzzheng/GenAD',
+        config='projects/configs/GenAD/GenAD_config.py',
+        spec=EncoderSpec(
+            bev_h=100,
+            bev_w=100,
+            num_layers=3,
+            num_levels=1,
+            backbone_out_indices=(3, )),
+        inputs=InputContract(
+            point_cloud_range=_NUS_RANGE, img_norm=IMAGENET_RGB,
+            img_scale=0.4),
+        notes=_GENAD_NOTES),
 ))
 
 

@@ -14,6 +14,12 @@ listed) when a key is missing or unexpected, a shape differs from the
 target, or a tensor holds NaN/inf. The file is written to a temporary name,
 re-read and compared tensor by tensor, then renamed: an interrupted export
 leaves no partial output.
+
+The meta records what must agree downstream (``contract``, read from the
+pretraining config the checkpoint stores; see :mod:`.contract`), the rows
+that differ from the target's downstream config (``contract_check``, shown
+as a warning: the config a user fine-tunes with may differ from the
+repository's) and the sha256 of every tensor (``tensor_sha256``).
 """
 import datetime
 import os.path as osp
@@ -25,10 +31,12 @@ import torch
 
 from .checkpoint_io import (EXPORT_FORMAT, EXPORT_FORMAT_VERSION,
                             checkpoint_kind, read_checkpoint, sha256_of,
-                            write_atomic)
+                            tensor_sha256, write_atomic)
 from .comparison import compare, group_table, has_problems, non_finite
+from .contract import (compare_contracts, contract_from_paver_config,
+                       contract_table)
 from .downstream_targets import TARGETS, closest_target
-from .encoder_spec import expected_keys, infer_spec
+from .encoder_spec import EncoderSpec, expected_keys, infer_spec
 from .key_schema import CAMERA_ORDER, TRANSFORMER, is_transferable, module_of
 from .report import format_export_report, format_problems
 
@@ -57,22 +65,54 @@ def _config_name(meta: Mapping) -> Optional[str]:
     return None
 
 
-def _image_normalisation(meta: Mapping) -> Optional[Dict[str, object]]:
-    """mean/std/bgr_to_rgb of the training ``data_preprocessor``, read from
-    the config text mmengine stores in ``meta['cfg']`` (None if absent)."""
-    if 'image_normalisation' in meta:
-        return meta['image_normalisation']
+def _source_config(meta: Mapping) -> Optional[Mapping]:
+    """The pretraining config, parsed from the text mmengine stores in
+    ``meta['cfg']`` (None if absent or unparsable)."""
     text = meta.get('cfg')
     if not isinstance(text, str):
         return None
     try:
         from mmengine.config import Config
-        cfg = Config.fromstring(text, '.py')
-        pre = cfg.model.get('data_preprocessor') or {}
+        return Config.fromstring(text, '.py').to_dict()
     except Exception:  # noqa: BLE001 - an unparsable cfg just means unknown
         return None
+
+
+def _image_normalisation(
+        meta: Mapping, cfg: Optional[Mapping]) -> Optional[Dict[str, object]]:
+    """mean/std/bgr_to_rgb of the training ``data_preprocessor``."""
+    if 'image_normalisation' in meta:
+        return meta['image_normalisation']
+    if cfg is None:
+        return None
+    pre = (cfg.get('model') or {}).get('data_preprocessor') or {}
     out = {k: _plain(pre.get(k)) for k in ('mean', 'std', 'bgr_to_rgb')}
     return out if any(v is not None for v in out.values()) else None
+
+
+def _pretraining_contract(meta: Mapping, cfg: Optional[Mapping],
+                          spec: EncoderSpec) -> Dict[str, object]:
+    """The source's contract: an export's own, else read from its config;
+    rows the config does not give come from the (verified) shapes' spec,
+    input rows without a config stay None (unknown)."""
+    if isinstance(meta.get('contract'), Mapping):
+        return dict(meta['contract'])
+    contract = (
+        contract_from_paver_config(cfg) if cfg is not None else contract_table(
+            spec, None))
+    for name, value in contract_table(spec, None).items():
+        if contract.get(name) is None:
+            contract[name] = value
+    return {k: _plain_value(v) for k, v in contract.items()}
+
+
+def _plain_value(value):
+    """Lists, dicts and scalars of a contract row as built-in types."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain_value(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain_value(v) for v in value]
+    return value
 
 
 def _dropped_summary(state_dict: Mapping[str, torch.Tensor]) -> Dict[str, int]:
@@ -152,6 +192,9 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
                           '\nnothing written')
 
     src_meta = ckpt.get('meta') if isinstance(ckpt.get('meta'), dict) else {}
+    src_cfg = _source_config(src_meta)
+    contract = _pretraining_contract(src_meta, src_cfg, spec)
+    check = compare_contracts(contract, downstream.contract())
     # A plain dict: nothing but str keys and tensors, downstream names.
     out_sd = {downstream.downstream_key(k): copies[k] for k in expected}
     table = group_table((k, copies[k].shape) for k in expected)
@@ -172,7 +215,14 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
         backbone_out_indices=list(spec.backbone_out_indices),
         embed_dims=spec.embed_dims,
         camera_order=list(CAMERA_ORDER),
-        image_normalisation=_image_normalisation(src_meta),
+        image_normalisation=_image_normalisation(src_meta, src_cfg),
+        contract=contract,
+        contract_check=dict(
+            downstream=f'{downstream.repo} {downstream.config}',
+            mismatched=check['mismatched'],
+            unknown=check['unknown']),
+        tensor_sha256={k: tensor_sha256(v)
+                       for k, v in out_sd.items()},
         num_tensors=len(out_sd),
         num_parameters=sum(int(v.numel()) for v in out_sd.values()),
         groups={

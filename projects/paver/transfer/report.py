@@ -6,7 +6,7 @@ nothing here imports torch.
 """
 import os.path as osp
 from collections import OrderedDict
-from typing import Mapping, Optional, Sequence, Tuple
+from typing import List, Mapping, Optional, Sequence, Tuple
 
 from terminaltables import AsciiTable
 
@@ -137,6 +137,9 @@ def format_export_report(result: Mapping, out: str, verified: int) -> str:
         f'  target  : {meta["target"]} ({spec.summary()})',
         f'  dropped : {dropped or "nothing"}{not_copied}',
         f'  norm    : {meta["image_normalisation"] or "unknown"}',
+    ]
+    lines += format_contract_check(meta)
+    lines += [
         '',
         format_table(
             OrderedDict((g, (v['tensors'], v['parameters']))
@@ -146,6 +149,30 @@ def format_export_report(result: Mapping, out: str, verified: int) -> str:
         f'weights_only=True, {verified} tensors identical',
     ]
     return '\n'.join(lines)
+
+
+def format_contract_check(meta: Mapping) -> List[str]:
+    """Lines naming the contract rows of an export that differ from (or
+    cannot be checked against) its target's downstream config."""
+    check = meta.get('contract_check') or {}
+    if not check or meta.get('target') not in TARGETS:
+        return []
+    want = TARGETS[meta['target']].contract()
+    have = meta.get('contract') or {}
+    lines = []
+    if check.get('mismatched'):
+        lines.append(f'  WARNING : {len(check["mismatched"])} contract '
+                     f'row(s) differ from {check["downstream"]}; the '
+                     'downstream config must match the pretraining '
+                     '(tools/check_downstream.py checks the one you use):')
+        lines += [
+            f'    {name}: pretrained {have.get(name)}, downstream '
+            f'{want.get(name)}' for name in check['mismatched']
+        ]
+    if check.get('unknown'):
+        lines.append('  unknown : no pretraining config in the checkpoint '
+                     'for ' + ', '.join(check['unknown']))
+    return lines
 
 
 def format_inspection(path: str, info: Mapping) -> str:

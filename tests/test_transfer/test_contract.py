@@ -1,0 +1,82 @@
+"""projects.paver.transfer.contract: the numbers beyond the keys, read from
+every PAVER config and compared with the downstream targets."""
+import os.path as osp
+
+import pytest
+from mmengine.config import Config
+
+from projects.paver.transfer import TARGETS
+from projects.paver.transfer.contract import (BGR_STD1, CONTRACT_NAMES,
+                                              IMAGENET_RGB, compare_contracts,
+                                              contract_from_paver_config,
+                                              padded_size)
+from tests.test_transfer.test_export import ROOT
+
+# config -> (target, rows that differ from the target's downstream config)
+PAIRS = {
+    'paver_vad-tiny_4xb4-cosine-20e_nus.py': ('vad-tiny', ['img_norm']),
+    'paver_vad-base_4xb4-cosine-20e_nus.py': ('vad-base', ['img_norm']),
+    'paver_vad-tiny-rgb_4xb4-cosine-20e_nus.py': ('vad-tiny', []),
+    'paver_vad-base-rgb_4xb4-cosine-20e_nus.py': ('vad-base', []),
+    'paver_genad_4xb4-cosine-20e_nus.py': ('genad', []),
+    # Tiny's encoder under GenAD: everything but the normalisation agrees.
+    'paver_vad-tiny_1xb1-1e_paver-demo.py': ('genad', ['img_norm']),
+}
+
+
+def _contract(config: str):
+    # As an export reads it: from the text a Runner checkpoint stores.
+    cfg = Config.fromfile(osp.join(ROOT, 'configs', 'paver', config))
+    return contract_from_paver_config(
+        Config.fromstring(cfg.pretty_text, '.py').to_dict())
+
+
+@pytest.mark.parametrize('config', sorted(PAIRS))
+def test_every_row_is_read_from_the_pretraining_config(config):
+    target, differ = PAIRS[config]
+    contract = _contract(config)
+    assert list(contract) == list(CONTRACT_NAMES)
+    assert all(v is not None for v in contract.values()), contract
+    assert compare_contracts(contract, TARGETS[target].contract()) == dict(
+        mismatched=differ, unknown=[])
+
+
+def test_a_changed_row_is_named():
+    tiny = TARGETS['vad-tiny'].contract()
+    wide = dict(tiny, point_cloud_range=[-51.2, -51.2, -5., 51.2, 51.2, 3.])
+    order = dict(tiny, camera_order=tiny['camera_order'][::-1])
+    assert compare_contracts(wide, tiny)['mismatched'] == ['point_cloud_range']
+    assert compare_contracts(order, tiny)['mismatched'] == ['camera_order']
+    assert compare_contracts(TARGETS['vad-base'].contract(),
+                             tiny)['mismatched'] == [
+                                 'bev_h', 'bev_w', 'num_layers', 'num_levels',
+                                 'backbone_out_indices', 'fpn_in_channels',
+                                 'fpn_num_outs', 'img_scale', 'img_padded_size'
+                             ]
+    # Config texts round floats; 1e-6 relative is the same number.
+    close = dict(tiny, img_scale=0.4 + 1e-9)
+    assert compare_contracts(close, tiny)['mismatched'] == []
+    unknown = dict(tiny, img_norm=None)
+    assert compare_contracts(unknown, tiny) == dict(
+        mismatched=[], unknown=['img_norm'])
+
+
+def test_partial_config_leaves_rows_unknown():
+    contract = contract_from_paver_config(
+        dict(
+            model=dict(
+                data_preprocessor=dict(
+                    mean=list(BGR_STD1.mean),
+                    std=list(BGR_STD1.std),
+                    bgr_to_rgb=False))))
+    assert contract['img_norm'] == BGR_STD1.to_meta()
+    assert contract['bev_h'] is None and contract['img_scale'] is None
+    assert contract_from_paver_config({})['img_norm'] is None
+
+
+def test_padded_size_and_norms():
+    assert padded_size(0.4, 32) == (640, 384)
+    assert padded_size(0.8, 32) == (1280, 736)
+    assert padded_size(1.0, 32) == (1600, 928)
+    assert IMAGENET_RGB.to_rgb and not BGR_STD1.to_rgb
+    assert IMAGENET_RGB.mean == BGR_STD1.mean[::-1]
