@@ -9,7 +9,8 @@ Bench2DriveZoo's prepare_B2D.py writes them.
 Every clip (a folder holding ``anno/``) under ``--root`` goes to train
 unless it is listed as val (the split file's "val" list, or ``--val``);
 ``--all-val`` writes every clip into both files (the demo). The fields and
-frames are documented in :mod:`projects.paver.dataset_converters.b2d_converter`.
+frames are documented in
+:mod:`projects.paver.dataset_converters.b2d_converter`.
 """
 import argparse
 from typing import Dict, Optional, Sequence

@@ -7,11 +7,13 @@ import pickle
 
 import numpy as np
 import pytest
+
+from projects.paver.dataset_converters.b2d_converter import (convert_b2d_clip,
+                                                             convert_b2d_frame,
+                                                             find_b2d_clips,
+                                                             read_b2d_split)
 from tests.b2d_fixtures import b2d_demo  # noqa: F401
 from tests.conftest import load_tool
-
-from projects.paver.dataset_converters.b2d_converter import (
-    convert_b2d_clip, convert_b2d_frame, find_b2d_clips, read_b2d_split)
 
 # The per-frame keys prepare_B2D.py writes (Bench2DriveZoo).
 PREPARE_B2D_KEYS = {
@@ -57,19 +59,21 @@ def test_frames_equal_the_right_handed_truth(infos, b2d_demo):  # noqa: F811
     lidar2ego = np.array(meta['lidar2ego'])
     for info, frame in zip(infos, meta['frames']):
         ego2world = np.array(frame['ego2world'])
-        np.testing.assert_allclose(info['world2ego'],
-                                   np.linalg.inv(ego2world), atol=1e-9)
+        np.testing.assert_allclose(
+            info['world2ego'], np.linalg.inv(ego2world), atol=1e-9)
         lidar = info['sensors']['LIDAR_TOP']
         np.testing.assert_allclose(lidar['lidar2ego'], lidar2ego, atol=1e-12)
         np.testing.assert_allclose(
-            lidar['world2lidar'], np.linalg.inv(ego2world @ lidar2ego),
+            lidar['world2lidar'],
+            np.linalg.inv(ego2world @ lidar2ego),
             atol=1e-9)
         for cam in B2D_CAMERAS:
             sensor = info['sensors'][cam]
             cam2ego = np.array(meta['cam2ego'][cam])
             np.testing.assert_allclose(sensor['cam2ego'], cam2ego, atol=1e-12)
             np.testing.assert_allclose(
-                sensor['world2cam'], np.linalg.inv(ego2world @ cam2ego),
+                sensor['world2cam'],
+                np.linalg.inv(ego2world @ cam2ego),
                 atol=1e-9)
             np.testing.assert_allclose(sensor['intrinsic'],
                                        meta['intrinsic'][cam])
@@ -82,8 +86,8 @@ def test_frames_equal_the_right_handed_truth(infos, b2d_demo):  # noqa: F811
         assert np.cos(info['ego_yaw'] - yaw) == pytest.approx(1.0)
         np.testing.assert_allclose(info['ego_vel'], [frame['speed'], 0, 0])
         assert info['ego_rotation_rate'][2] > 0  # the road turns left
-        np.testing.assert_allclose(info['ego_translation'][:2],
-                                   ego2world[:2, 3])
+        np.testing.assert_allclose(info['ego_translation'][:2], ego2world[:2,
+                                                                          3])
 
 
 def test_box_headings_and_sizes(infos, b2d_demo):  # noqa: F811

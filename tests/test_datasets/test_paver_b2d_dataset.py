@@ -10,13 +10,13 @@ import shutil
 import laspy
 import numpy as np
 import pytest
-from tests.b2d_fixtures import b2d_demo  # noqa: F401
 
 from projects.paver.dataset_converters.b2d_converter import convert_b2d_clip
 from projects.paver.datasets import PaverB2DDataset
 from projects.paver.ops.evidence_map import build_evidence_map
 from projects.paver.structures import B2D_CAMERA_ORDER, OCCUPIED, BEVGrid
 from projects.paver.structures.carla_frames import laz_to_lidar
+from tests.b2d_fixtures import b2d_demo  # noqa: F401
 
 # Bench2DriveZoo's camera order (prepare_B2D.py's CAMERAS), stated here
 # independently of the package.
@@ -174,8 +174,7 @@ def test_sample_geometry_matches_bench2drivezoo(b2d_demo):  # noqa: F811
             pad = np.eye(4)
             pad[:3, :3] = info['sensors'][cam]['intrinsic']
             np.testing.assert_allclose(
-                lidar2img,
-                pad @ np.linalg.inv(info['sensors'][cam]['cam2ego'])
+                lidar2img, pad @ np.linalg.inv(info['sensors'][cam]['cam2ego'])
                 @ lidar2ego)
             np.testing.assert_array_equal(cam2img, pad)
         assert sample['token'] == f"{info['folder']}/{info['frame_idx']:05d}"
@@ -187,8 +186,8 @@ def test_sample_geometry_matches_bench2drivezoo(b2d_demo):  # noqa: F811
         np.testing.assert_array_equal(can_bus[[0, 1, 2, 17]], 0.0)
         yaw = info['ego_yaw']
         np.testing.assert_allclose(
-            can_bus[3:7], [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)],
-            atol=1e-12)
+            can_bus[3:7],
+            [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], atol=1e-12)
         np.testing.assert_allclose(can_bus[7:10], info['ego_vel'])
         np.testing.assert_allclose(can_bus[10:13], info['ego_accel'])
         np.testing.assert_allclose(can_bus[13:16], info['ego_rotation_rate'])
@@ -225,11 +224,11 @@ def test_speed_from_ego_vel(b2d_demo):  # noqa: F811
 
 
 @pytest.mark.parametrize('bad, reason', [(np.nan, 'not finite'),
-                                         (None, 'missing'),
-                                         (-3.0, 'negative'),
+                                         (None, 'missing'), (-3.0, 'negative'),
                                          (80.0, 'implausible')])
-def test_bad_ego_vel_falls_back_to_poses(b2d_demo, tmp_path, bad,
-                                         reason):  # noqa: F811
+def test_bad_speed_uses_poses(b2d_demo, tmp_path, bad, reason):  # noqa: F811
+    """A NaN, missing, negative or implausible ego_vel[0] falls back to the
+    pose difference of the neighbouring frames."""
     infos = _load_infos(b2d_demo)
     infos[1]['ego_vel'] = np.array([bad, 0.0, 0.0], dtype=object)
     ds = _dataset(b2d_demo, ann_file=_write_infos(tmp_path, infos))
@@ -275,8 +274,8 @@ def test_missing_sweep_and_image_are_named(b2d_demo, tmp_path):  # noqa: F811
     ds = PaverB2DDataset(ann_file=b2d_demo['infos_train'], data_root=str(root))
     with pytest.raises(FileNotFoundError, match=r'LiDAR.*00001.*00001\.laz'):
         ds.get_data_info(1)
-    with pytest.raises(FileNotFoundError,
-                       match=r'CAM_BACK_LEFT.*00002.*rgb_back_left'):
+    with pytest.raises(
+            FileNotFoundError, match=r'CAM_BACK_LEFT.*00002.*rgb_back_left'):
         ds.get_data_info(2)
     ds.get_data_info(0)
 
@@ -301,8 +300,8 @@ def test_camera_order_other_than_bench2drivezoo_is_refused(
     sensors = infos[0]['sensors']
     infos[0]['sensors'] = {
         k: sensors[k]
-        for k in ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT',
-                  'CAM_BACK', 'CAM_BACK_LEFT', 'CAM_BACK_RIGHT', 'LIDAR_TOP')
+        for k in ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
+                  'CAM_BACK_LEFT', 'CAM_BACK_RIGHT', 'LIDAR_TOP')
     }
     with pytest.raises(ValueError, match='order'):
         _dataset(b2d_demo, ann_file=_write_infos(tmp_path, infos))

@@ -8,11 +8,11 @@ import cv2
 import laspy
 import numpy as np
 import pytest
-from tests.b2d_fixtures import B2D_DEMO_FRAMES
-from tests.b2d_fixtures import b2d_demo  # noqa: F401
-from tests.conftest import load_tool
 
 from projects.paver.demo.b2d_writer import generate_b2d_demo_clip
+from tests.b2d_fixtures import b2d_demo  # noqa: F401
+from tests.b2d_fixtures import B2D_DEMO_FRAMES
+from tests.conftest import load_tool
 
 RGB_FOLDERS = ('rgb_front', 'rgb_front_left', 'rgb_front_right', 'rgb_back',
                'rgb_back_left', 'rgb_back_right')
@@ -50,7 +50,8 @@ def test_anno_is_left_handed(b2d_demo):  # noqa: F811
         anno = _anno(b2d_demo, k)
         world2ego = np.array(anno['bounding_boxes'][0]['world2ego'])
         np.testing.assert_allclose(
-            world2ego, flip @ np.linalg.inv(frame['ego2world']) @ flip,
+            world2ego,
+            flip @ np.linalg.inv(frame['ego2world']) @ flip,
             atol=1e-9)
         assert np.linalg.det(world2ego[:3, :3]) == pytest.approx(1.0)
         # The compass is CARLA's yaw + 90 degrees.
@@ -76,9 +77,10 @@ def test_laz_points_are_in_the_carla_ego_frame(b2d_demo):  # noqa: F811
         for box in anno['bounding_boxes'][1:]:
             if box['num_points'] < 20:
                 continue
-            pose = next(np.array(box[key]) for key in
-                        ('world2vehicle', 'world2ped', 'world2sign')
-                        if key in box)
+            pose = next(
+                np.array(box[key])
+                for key in ('world2vehicle', 'world2ped', 'world2sign')
+                if key in box)
             local = world @ pose.T
             half = np.array(box['extent']) + 0.05
             centre = np.array(box['bbx_loc'])
@@ -97,10 +99,26 @@ def test_refuses_foreign_folder_and_bad_frames(tmp_path):
 def test_tool_writes_clip_and_infos(tmp_path):
     out = tmp_path / 'demo'
     meta = demo_tool.main([
-        '--out', str(out), '--num-frames', '2', '--infos',
+        '--out',
+        str(out), '--num-frames', '2', '--infos',
         str(out / 'infos'), '--quiet'
     ])
     assert meta['num_frames'] == 2
     assert (out / 'infos' / 'b2d_infos_val.pkl').is_file()
     # Rewriting over its own earlier output is allowed.
     demo_tool.main(['--out', str(out), '--num-frames', '2', '--quiet'])
+
+
+@pytest.mark.parametrize('module', [
+    'projects.paver.demo.b2d_writer',
+    'projects.paver.dataset_converters.b2d_converter',
+    'projects.paver.structures.carla_frames'
+])
+def test_import_pulls_in_no_torch_or_openmmlab(module):
+    import subprocess
+    import sys
+    code = (f'import {module}, sys; '
+            "heavy = [m for m in ('torch', 'mmdet3d', 'mmdet', 'mmcv', "
+            "'mmengine', 'nuscenes') if m in sys.modules]; "
+            'assert not heavy, heavy')
+    subprocess.run([sys.executable, '-c', code], check=True)

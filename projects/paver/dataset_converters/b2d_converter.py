@@ -70,16 +70,17 @@ MAX_DISTANCE, MAX_HEIGHT_GAP = 75.0, 10.0
 FRAME_RATE = 10.0
 # Bench2Drive's expert action index -> (throttle, steer, brake)
 # (prepare_B2D.py's get_action).
-_EXPERT_ACTIONS = (
-    (0, 0, 1), (0.7, -0.5, 0), (0.7, -0.3, 0), (0.7, -0.2, 0),
-    (0.7, -0.1, 0), (0.7, 0, 0), (0.7, 0.1, 0), (0.7, 0.2, 0), (0.7, 0.3, 0),
-    (0.7, 0.5, 0), (0.3, -0.7, 0), (0.3, -0.5, 0), (0.3, -0.3, 0),
-    (0.3, -0.2, 0), (0.3, -0.1, 0), (0.3, 0, 0), (0.3, 0.1, 0), (0.3, 0.2, 0),
-    (0.3, 0.3, 0), (0.3, 0.5, 0), (0.3, 0.7, 0), (0, -1, 0), (0, -0.6, 0),
-    (0, -0.3, 0), (0, -0.1, 0), (1, 0, 0), (0, 0.1, 0), (0, 0.3, 0),
-    (0, 0.6, 0), (0, 1.0, 0), (0.5, -0.5, 0), (0.5, -0.3, 0), (0.5, -0.2, 0),
-    (0.5, -0.1, 0), (0.5, 0, 0), (0.5, 0.1, 0), (0.5, 0.2, 0), (0.5, 0.3, 0),
-    (0.5, 0.5, 0))
+_EXPERT_ACTIONS = ((0, 0, 1), (0.7, -0.5, 0), (0.7, -0.3, 0), (0.7, -0.2, 0),
+                   (0.7, -0.1, 0), (0.7, 0, 0), (0.7, 0.1, 0), (0.7, 0.2, 0),
+                   (0.7, 0.3, 0), (0.7, 0.5, 0), (0.3, -0.7, 0), (0.3, -0.5,
+                                                                  0),
+                   (0.3, -0.3, 0), (0.3, -0.2, 0), (0.3, -0.1, 0), (0.3, 0, 0),
+                   (0.3, 0.1, 0), (0.3, 0.2, 0), (0.3, 0.3, 0), (0.3, 0.5, 0),
+                   (0.3, 0.7, 0), (0, -1, 0), (0, -0.6, 0), (0, -0.3, 0),
+                   (0, -0.1, 0), (1, 0, 0), (0, 0.1, 0), (0, 0.3, 0),
+                   (0, 0.6, 0), (0, 1.0, 0), (0.5, -0.5, 0), (0.5, -0.3, 0),
+                   (0.5, -0.2, 0), (0.5, -0.1, 0), (0.5, 0, 0), (0.5, 0.1, 0),
+                   (0.5, 0.2, 0), (0.5, 0.3, 0), (0.5, 0.5, 0))
 _POSE_KEYS = ('world2vehicle', 'world2ego', 'world2sign', 'world2ped')
 
 
@@ -111,7 +112,8 @@ def _npc2world(npc: dict, left2right: np.ndarray) -> np.ndarray:
             return left2right @ npc2world @ left2right
     npc2world = np.eye(4)
     npc2world[:3, :3] = Quaternion(
-        axis=[0, 0, 1], radians=np.radians(npc['rotation'][-1])).rotation_matrix
+        axis=[0, 0, 1],
+        radians=np.radians(npc['rotation'][-1])).rotation_matrix
     npc2world[:3, 3] = npc['location']
     return left2right @ npc2world @ left2right
 
@@ -195,9 +197,8 @@ def convert_b2d_frame(anno: dict,
             ]),
             ego_rotation_rate=-np.asarray(anno['angular_velocity'],
                                           np.float64),
-            ego_size=np.array([
-                ego['extent'][1], ego['extent'][0], ego['extent'][2]
-            ]) * 2,
+            ego_size=np.array(
+                [ego['extent'][1], ego['extent'][0], ego['extent'][2]]) * 2,
             world2ego=world2ego)
         (info['throttle'], info['steer'],
          info['brake']) = _expert_action(clip_dir, frame_idx, anno)
@@ -206,12 +207,12 @@ def convert_b2d_frame(anno: dict,
             raw = anno['sensors'][cam]
             sensors[cam] = dict(
                 cam2ego=flip @ _matrix(anno_file, raw['cam2ego'],
-                                       f'sensors.{cam}.cam2ego') @
-                CAMERA_TO_UE4,
+                                       f'sensors.{cam}.cam2ego')
+                @ CAMERA_TO_UE4,
                 intrinsic=np.asarray(raw['intrinsic'], np.float64),
                 world2cam=np.linalg.inv(CAMERA_TO_UE4) @ _matrix(
-                    anno_file, raw['world2cam'], f'sensors.{cam}.world2cam')
-                @ flip,
+                    anno_file, raw['world2cam'],
+                    f'sensors.{cam}.world2cam') @ flip,
                 data_path=osp.join(folder, 'camera', B2D_CAMERA_FOLDERS[cam],
                                    f'{frame_idx:05d}.jpg'))
         raw = anno['sensors']['LIDAR_TOP']
@@ -240,8 +241,9 @@ def convert_b2d_frame(anno: dict,
                 vehicle2lidar = world2lidar @ np.linalg.inv(world2vehicle)
                 yaw = np.arctan2(vehicle2lidar[1, 0], vehicle2lidar[0, 0])
             else:
-                yaw = (sy * np.radians(npc['rotation'][-1]) - info['ego_yaw'] +
-                       np.pi / 2)
+                yaw = (
+                    sy * np.radians(npc['rotation'][-1]) - info['ego_yaw'] +
+                    np.pi / 2)
             yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
             if 'speed' not in npc:
                 speed = 0.0
@@ -254,12 +256,16 @@ def convert_b2d_frame(anno: dict,
                     FRAME_RATE)
             else:
                 speed = 0.0
-            size = np.array([npc['extent'][1], npc['extent'][0],
-                             npc['extent'][2]]) * 2  # lwh half -> wlh full
+            size = np.array([
+                npc['extent'][1], npc['extent'][0], npc['extent'][2]
+            ]) * 2  # lwh half -> wlh full
             boxes.append(
                 np.concatenate([
                     local_centre, size,
-                    [-yaw - np.pi / 2, speed * np.cos(yaw), speed * np.sin(yaw)]
+                    [
+                        -yaw - np.pi / 2, speed * np.cos(yaw),
+                        speed * np.sin(yaw)
+                    ]
                 ]))
             names.append(npc['type_id'])
             ids.append(int(npc['id']))
@@ -311,8 +317,8 @@ def convert_b2d_clip(data_root: str,
         # prepare_B2D.py carries the previous positions only across frames
         # it keeps.
         if len(info['gt_boxes']):
-            lidar2world = np.linalg.inv(info['sensors']['LIDAR_TOP']
-                                        ['world2lidar'])
+            lidar2world = np.linalg.inv(
+                info['sensors']['LIDAR_TOP']['world2lidar'])
             centres = info['gt_boxes'][:, :3] @ lidar2world[:3, :3].T + \
                 lidar2world[:3, 3]
             last_positions = dict(zip(info['gt_ids'].tolist(), centres))

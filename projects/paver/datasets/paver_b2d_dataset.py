@@ -217,10 +217,11 @@ class PaverB2DDataset(BaseDataset):
         yaw = float(np.nan_to_num(float(info['ego_yaw']), nan=np.pi / 2))
         can_bus = np.zeros(18)
         can_bus[3:7] = Quaternion(axis=[0, 0, 1], radians=yaw).elements
-        for sl, key in ((slice(7, 10), 'ego_vel'), (slice(10, 13), 'ego_accel'),
+        for sl, key in ((slice(7, 10), 'ego_vel'), (slice(10,
+                                                          13), 'ego_accel'),
                         (slice(13, 16), 'ego_rotation_rate')):
-            values = np.array(
-                [np.nan if v is None else v for v in info[key]], np.float64)
+            values = np.array([np.nan if v is None else v for v in info[key]],
+                              np.float64)
             can_bus[sl] = np.where(np.isfinite(values), values, 0.0)
         can_bus[16] = yaw % (2 * np.pi)
         return can_bus
@@ -239,11 +240,13 @@ class PaverB2DDataset(BaseDataset):
                 and samples[order[j]]['folder'] == sample['folder']
             ]
             sample['prev'] = next(
-                (n['token'] for n in neighbours
-                 if n['frame_idx'] < sample['frame_idx']), '')
+                (n['token']
+                 for n in neighbours if n['frame_idx'] < sample['frame_idx']),
+                '')
             sample['next'] = next(
-                (n['token'] for n in neighbours
-                 if n['frame_idx'] > sample['frame_idx']), '')
+                (n['token']
+                 for n in neighbours if n['frame_idx'] > sample['frame_idx']),
+                '')
             speed, skipped = sample.pop('_speed'), []
             if speed is None:
                 skipped.append('ego_vel missing (None: the speedometer '
@@ -251,16 +254,19 @@ class PaverB2DDataset(BaseDataset):
             else:
                 problem = _speed_problem(speed, self.max_speed)
                 if not problem:
-                    sample.update(ego_speed=float(speed),
-                                  speed_source='ego_vel', speed_fallback='')
+                    sample.update(
+                        ego_speed=float(speed),
+                        speed_source='ego_vel',
+                        speed_fallback='')
                     continue
                 skipped.append(f'ego_vel[0] {problem}')
             speeds = []
             for other in neighbours:
                 dt = abs(other['timestamp'] - sample['timestamp'])
                 if 0 < dt <= self.max_pose_gap:
-                    dxy = (other['ego2global'][:2, 3] -
-                           sample['ego2global'][:2, 3])
+                    dxy = (
+                        other['ego2global'][:2, 3] -
+                        sample['ego2global'][:2, 3])
                     speeds.append(float(np.linalg.norm(dxy)) / dt)
             pose_speed = float(np.mean(speeds)) if speeds else None
             problem = ('' if pose_speed is None else _speed_problem(
@@ -270,8 +276,8 @@ class PaverB2DDataset(BaseDataset):
             else:
                 if problem:
                     skipped.append(f'ego_pose {problem}')
-                sample.update(ego_speed=self.default_speed,
-                              speed_source='default')
+                sample.update(
+                    ego_speed=self.default_speed, speed_source='default')
             sample['speed_fallback'] = '; '.join(skipped)
 
     # ------------------------------------------------------------------ get
@@ -284,10 +290,9 @@ class PaverB2DDataset(BaseDataset):
         """
         info = super().get_data_info(idx)
         if self.check_files:
-            paths = [('LiDAR sweep', info['lidar_path'])] + [
-                (f'{cam} image', cam_info['img_path'])
-                for cam, cam_info in info['images'].items()
-            ]
+            paths = [('LiDAR sweep', info['lidar_path'])
+                     ] + [(f'{cam} image', cam_info['img_path'])
+                          for cam, cam_info in info['images'].items()]
             for what, path in paths:
                 if not osp.isfile(path):
                     raise FileNotFoundError(

@@ -1,5 +1,6 @@
 """Write PAVER's built-in Bench2Drive demo clip: the demo scene recorded the
-way Bench2Drive records CARLA (command line: ``tools/create_b2d_demo_data.py``).
+way Bench2Drive records CARLA (command line:
+``tools/create_b2d_demo_data.py``).
 
 :func:`generate_b2d_demo_clip` writes one clip (``CLIP``) of ``num_frames``
 frames at Bench2Drive's 10 Hz in its raw layout (Bench2Drive's
@@ -82,12 +83,12 @@ CARLA_TYPES = {
     ('vehicle', 'vehicle.mitsubishi.fusorosa', 'world2vehicle'),
     'vehicle.truck':
     ('vehicle', 'vehicle.carlamotors.european_hgv', 'world2vehicle'),
-    'human.pedestrian.adult': ('walker', 'walker.pedestrian.0001',
-                               'world2ped'),
+    'human.pedestrian.adult':
+    ('walker', 'walker.pedestrian.0001', 'world2ped'),
     'movable_object.trafficcone':
     ('traffic_sign', 'static.prop.constructioncone', 'world2sign'),
-    'movable_object.barrier':
-    ('traffic_sign', 'static.prop.streetbarrier', 'world2sign'),
+    'movable_object.barrier': ('traffic_sign', 'static.prop.streetbarrier',
+                               'world2sign'),
 }
 LANE_FOLLOW = 4  # CARLA RoadOption.LANEFOLLOW
 
@@ -140,8 +141,8 @@ def _prepare_out(out: str) -> None:
 
 
 def _box_entry(agent: dict, index: int, t: float, g_s: np.ndarray,
-               ego_location: np.ndarray, num_points: int) -> Tuple[dict,
-                                                                  np.ndarray]:
+               ego_location: np.ndarray,
+               num_points: int) -> Tuple[dict, np.ndarray]:
     """The anno entry of one agent (CARLA, left-handed) and its right-handed
     world centre (3,)."""
     centre_s, yaw_s, vel_s = agent_state(agent, t)
@@ -239,8 +240,9 @@ def generate_b2d_demo_clip(out: str,
             rng)
         hit = kind != HIT_NONE  # CARLA gives no point for a ray without one
         to_raw_ego = LEFT2RIGHT @ lidar2ego
-        laz_points = points[hit, :3].astype(np.float64) @ to_raw_ego[:3, :3].T \
-            + to_raw_ego[:3, 3]
+        laz_points = (
+            points[hit, :3].astype(np.float64) @ to_raw_ego[:3, :3].T +
+            to_raw_ego[:3, 3])
         _write_laz(osp.join(clip_dir, 'lidar', f'{k:05d}.laz'), laz_points)
         num_lidar = np.bincount(kind[kind >= 0], minlength=len(agents))
         sensors = {}
@@ -273,7 +275,8 @@ def generate_b2d_demo_clip(out: str,
             with np.errstate(divide='ignore', invalid='ignore'):
                 uv = in_cam[:, :2] / in_cam[:, 2:3] * K[0, 0] + K[:2, 2]
             cams_truth[cam] = dict(
-                pixel=_lst(uv), depth=_lst(in_cam[:, 2]),
+                pixel=_lst(uv),
+                depth=_lst(in_cam[:, 2]),
                 visible=visible.astype(int).tolist())
         lidar2world_raw = ego2world_raw @ lidar2ego_raw
         sensors['LIDAR_TOP'] = dict(
@@ -315,34 +318,55 @@ def generate_b2d_demo_clip(out: str,
         far = g_s @ np.append(road_point(s_ego + 50.0, 0.0)[:2], [0, 1])
         yaw = np.radians(ego_rotation[2])
         anno = {
-            'x': float(ego_location[0]),
-            'y': float(ego_location[1]),
-            'throttle': 0.5 if accel > 0 else 0.3,
-            'steer': float(np.arctan(KAPPA * 2.875)),
-            'brake': 0.0,
-            'reverse': False,
+            'x':
+            float(ego_location[0]),
+            'y':
+            float(ego_location[1]),
+            'throttle':
+            0.5 if accel > 0 else 0.3,
+            'steer':
+            float(np.arctan(KAPPA * 2.875)),
+            'brake':
+            0.0,
+            'reverse':
+            False,
             # CARLA's compass: the heading from north (-y), i.e. yaw + 90 deg.
-            'theta': float((yaw + np.pi / 2) % (2 * np.pi)),
-            'speed': float(speed),
-            'x_command_far': float(far[0]),
-            'y_command_far': float(-far[1]),
-            'command_far': LANE_FOLLOW,
-            'x_command_near': float(near[0]),
-            'y_command_near': float(-near[1]),
-            'command_near': LANE_FOLLOW,
-            'should_brake': 0,
-            'only_ap_brake': 0,
-            'x_target': float(near[0]),
-            'y_target': float(-near[1]),
-            'next_command': LANE_FOLLOW,
-            'weather': dict(cloudiness=10.0, precipitation=0.0,
-                            sun_altitude_angle=60.0),
+            'theta':
+            float((yaw + np.pi / 2) % (2 * np.pi)),
+            'speed':
+            float(speed),
+            'x_command_far':
+            float(far[0]),
+            'y_command_far':
+            float(-far[1]),
+            'command_far':
+            LANE_FOLLOW,
+            'x_command_near':
+            float(near[0]),
+            'y_command_near':
+            float(-near[1]),
+            'command_near':
+            LANE_FOLLOW,
+            'should_brake':
+            0,
+            'only_ap_brake':
+            0,
+            'x_target':
+            float(near[0]),
+            'y_target':
+            float(-near[1]),
+            'next_command':
+            LANE_FOLLOW,
+            'weather':
+            dict(cloudiness=10.0, precipitation=0.0, sun_altitude_angle=60.0),
             # IMU in the left-handed ego frame: y (right) and the rotation
             # (yaw clockwise) change sign against the right-handed scene.
             'acceleration': [float(accel), -speed * speed * KAPPA, 9.81],
             'angular_velocity': [0.0, 0.0, -speed * KAPPA],
-            'bounding_boxes': bounding_boxes,
-            'sensors': sensors,
+            'bounding_boxes':
+            bounding_boxes,
+            'sensors':
+            sensors,
         }
         with gzip.open(
                 osp.join(clip_dir, 'anno', f'{k:05d}.json.gz'),
@@ -359,9 +383,10 @@ def generate_b2d_demo_clip(out: str,
                 boxes=box_truth,
                 cameras=cams_truth))
         if verbose:
-            print(f'frame {k + 1}/{num_frames}: {int(hit.sum())} points, '
-                  f'{len(box_truth)} boxes, {time.time() - start:.1f} s',
-                  flush=True)
+            print(
+                f'frame {k + 1}/{num_frames}: {int(hit.sum())} points, '
+                f'{len(box_truth)} boxes, {time.time() - start:.1f} s',
+                flush=True)
     meta = dict(
         format='paver-b2d-demo/1',
         seed=seed,
@@ -371,10 +396,14 @@ def generate_b2d_demo_clip(out: str,
         frame='right-handed scene (x forward along the road start, y left)',
         image_size=[IMG_W, IMG_H],
         lidar2ego=_lst(lidar2ego),
-        cam2ego={cam: _lst(m) for cam, m in cam2ego.items()},
-        intrinsic={cam: _lst(m) for cam, m in intrinsics.items()},
-        agents=[dict(index=i, category=a['category'], size=a['size'])
-                for i, a in enumerate(agents)],
+        cam2ego={cam: _lst(m)
+                 for cam, m in cam2ego.items()},
+        intrinsic={cam: _lst(m)
+                   for cam, m in intrinsics.items()},
+        agents=[
+            dict(index=i, category=a['category'], size=a['size'])
+            for i, a in enumerate(agents)
+        ],
         frames=frames)
     with open(osp.join(out, META_FILE), 'w') as f:
         json.dump(meta, f, indent=1)

@@ -55,8 +55,8 @@ INFO_LIDAR_TO_RIGHT_HANDED = _frozen([[0, 1, 0, 0], [-1, 0, 0, 0],
 #: ``LEFT_HANDED_TO_INFO_LIDAR @ world2lidar_raw @ LEFT2RIGHT``. It equals
 #: ``inv(INFO_LIDAR_TO_RIGHT_HANDED) @ LEFT2RIGHT``, so ``lidar2ego`` and
 #: ``world2lidar`` name the same LiDAR frame.
-LEFT_HANDED_TO_INFO_LIDAR = _frozen([[0, 1, 0, 0], [1, 0, 0, 0],
-                                     [0, 0, 1, 0], [0, 0, 0, 1]])
+LEFT_HANDED_TO_INFO_LIDAR = _frozen([[0, 1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0],
+                                     [0, 0, 0, 1]])
 
 
 def carla_matrix(location: ArrayLike, rotation: ArrayLike) -> np.ndarray:

@@ -4,9 +4,10 @@ import pytest
 
 from projects.paver.datasets.transforms import PaverLoadB2DPoints
 from projects.paver.demo.b2d_writer import _write_laz
-from projects.paver.structures.carla_frames import (
-    INFO_LIDAR_TO_RIGHT_HANDED, LEFT2RIGHT, LEFT_HANDED_TO_INFO_LIDAR,
-    carla_matrix, laz_to_lidar)
+from projects.paver.structures.carla_frames import (INFO_LIDAR_TO_RIGHT_HANDED,
+                                                    LEFT2RIGHT,
+                                                    LEFT_HANDED_TO_INFO_LIDAR,
+                                                    carla_matrix, laz_to_lidar)
 
 # Bench2Drive's LiDAR mount (tools/data_collect.py): 0.39 m behind the ego
 # origin, 1.84 m up, no rotation; the infos' lidar2ego after prepare_B2D.py.
@@ -46,8 +47,7 @@ def test_lidar_frame_agrees_with_world2lidar():
     p_laz = np.array([7.0, -2.0, 1.0, 1.0])  # CARLA ego frame
     p_world = LEFT2RIGHT @ ego2world_raw @ p_laz  # right-handed world
     np.testing.assert_allclose(
-        laz_to_lidar(INFO_LIDAR2EGO) @ p_laz, world2lidar @ p_world,
-        atol=1e-9)
+        laz_to_lidar(INFO_LIDAR2EGO) @ p_laz, world2lidar @ p_world, atol=1e-9)
     np.testing.assert_allclose(
         LEFT_HANDED_TO_INFO_LIDAR,
         np.linalg.inv(INFO_LIDAR_TO_RIGHT_HANDED) @ LEFT2RIGHT)
