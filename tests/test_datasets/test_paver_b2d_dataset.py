@@ -320,3 +320,32 @@ def test_bad_info_files_are_refused(b2d_demo, tmp_path):  # noqa: F811
 
 def test_camera_order_constant():
     assert B2D_CAMERA_ORDER == B2D_CAMERAS
+
+
+def test_full_training_pipeline_from_the_registry(b2d_demo):  # noqa: F811
+    """The dataset and its LiDAR loader build from config dicts and feed
+    the nuScenes training pipeline's steps to the packer."""
+    from mmdet3d.registry import DATASETS
+    grid = GRIDS[1].to_dict()
+    ds = DATASETS.build(
+        dict(
+            type='PaverB2DDataset',
+            ann_file=b2d_demo['infos_train'],
+            data_root=b2d_demo['root'],
+            pipeline=[
+                dict(type='LoadMultiViewImageFromFiles', num_views=6),
+                # UniAD-Tiny-B2D: full 1600 x 900, padded to 32.
+                dict(
+                    type='PaverMultiViewScalePad', scale=1.0, size_divisor=32),
+                dict(type='PaverLoadB2DPoints'),
+                dict(type='LidarEvidenceTransform', bev_grid=grid),
+                dict(type='ActionSampler', test_mode=False),
+                dict(type='PaverActionTargets', bev_grid=grid),
+                dict(type='PaverPack3DInputs', keys=('img', ))
+            ]))
+    packed = ds[0]
+    assert tuple(packed['inputs']['img'].shape) == (6, 3, 928, 1600)
+    sample = packed['data_samples']
+    assert sample.metainfo['token'].endswith('/00000')
+    assert sample.metainfo['speed_source'] == 'ego_vel'
+    assert len(sample.metainfo['lidar2img']) == 6
