@@ -35,6 +35,7 @@ from .checkpoint_io import (EXPORT_FORMAT, EXPORT_FORMAT_VERSION,
 from .comparison import compare, group_table, has_problems, non_finite
 from .contract import (compare_contracts, contract_from_paver_config,
                        contract_table)
+from .downstream_config import soft_rows
 from .downstream_targets import TARGETS, closest_target
 from .encoder_spec import EncoderSpec, expected_keys, infer_spec
 from .key_schema import CAMERA_ORDER, TRANSFORMER, is_transferable, module_of
@@ -217,6 +218,9 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
         camera_order=list(CAMERA_ORDER),
         image_normalisation=_image_normalisation(src_meta, src_cfg),
         contract=contract,
+        contract_soft=_plain_value(src_meta['contract_soft'] if isinstance(
+            src_meta.get('contract_soft'), Mapping) else soft_rows((
+                src_cfg or {}).get('model') or {})),
         contract_check=dict(
             downstream=f'{downstream.repo} {downstream.config}',
             mismatched=check['mismatched'],

@@ -70,6 +70,12 @@ def format_table(table: Mapping[str, Tuple[int, int]],
     return out.table
 
 
+def format_rows(header: Sequence[str], rows: Sequence[Sequence]) -> str:
+    """Any rows as an ASCII table (values printed with ``str``)."""
+    return AsciiTable([list(header)] + [[str(v) for v in row]
+                                        for row in rows]).table
+
+
 def format_problems(problems: Mapping[str, Sequence[Tuple[str, object]]],
                     limit: int = 20,
                     titles: Optional[Mapping[str, str]] = None,
