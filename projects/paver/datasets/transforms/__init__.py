@@ -12,7 +12,7 @@ from .paver_pseudo_lidar_from_depth import PaverPseudoLidarFromDepth
 
 __all__ = [
     'ActionSampler', 'LidarEvidenceTransform', 'PaverActionTargets',
-    'PaverLoadB2DPoints',
-    'PaverLoadMultiViewImageFromFiles', 'PaverLoadPointsFromFile',
-    'PaverMultiViewScalePad', 'PaverPack3DInputs', 'PaverPseudoLidarFromDepth'
+    'PaverLoadB2DPoints', 'PaverLoadMultiViewImageFromFiles',
+    'PaverLoadPointsFromFile', 'PaverMultiViewScalePad', 'PaverPack3DInputs',
+    'PaverPseudoLidarFromDepth'
 ]
