@@ -10,9 +10,10 @@ import pytest
 import torch
 from mmengine.logging import MessageHub
 
-from projects.paver.transfer.checkpoint_io import (
-    CheckpointWriteError, allow_runner_checkpoints, checkpoint_kind,
-    load_runner_checkpoint, read_checkpoint, tensor_sha256, write_atomic)
+from projects.paver.transfer import (CheckpointWriteError,
+                                     allow_runner_checkpoints, checkpoint_kind,
+                                     load_runner_checkpoint, read_checkpoint,
+                                     tensor_sha256, write_atomic)
 
 
 def _runner_like_checkpoint(path: str) -> None:

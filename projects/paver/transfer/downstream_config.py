@@ -23,7 +23,7 @@ from collections import OrderedDict
 from typing import Any, Dict, List, Mapping, Optional
 
 from ..structures.conventions import VAD_CAMERA_ORDER
-from .contract import (CONTRACT_NAMES, ImageNorm, contract_table, padded_size)
+from .contract import CONTRACT_NAMES, ImageNorm, contract_table, padded_size
 from .encoder_spec import spec_from_model_cfg
 
 #: Camera order of the info files each downstream dataset type reads (the

@@ -39,9 +39,11 @@ GROUP_NAMES: Tuple[str, ...] = tuple(g for g, _ in GROUPS)
 #: Top-level module of the pretraining-only PAVER head.
 PAVER_HEAD_PREFIX = 'paver_head.'
 
-#: Prefixes that are never part of an export, for the reports: the PAVER
-#: head and what VAD/GenAD train downstream. Not used to decide
-#: transferability (:func:`group_of` is), only to name what was dropped.
+#: Modules that are never part of an export: the PAVER head, and VAD's
+#: (and GenAD's) decoders, reference points, queries and task branches
+#: (names from hustvl/VAD's VADHead and VADPerceptionTransformer). Not
+#: used to decide transferability (:func:`group_of` is); tests check that
+#: no group reaches into them.
 NEVER_TRANSFERRED: Tuple[str, ...] = (
     PAVER_HEAD_PREFIX,
     TRANSFORMER + 'decoder.',
@@ -52,6 +54,13 @@ NEVER_TRANSFERRED: Tuple[str, ...] = (
     HEAD + 'map_query_embedding.',
     HEAD + 'cls_branches.',
     HEAD + 'reg_branches.',
+    HEAD + 'map_cls_branches.',
+    HEAD + 'map_reg_branches.',
+    HEAD + 'traj_branches.',
+    HEAD + 'traj_cls_branches.',
+    HEAD + 'ego_query.',
+    HEAD + 'motion_mode_query.',
+    HEAD + 'ego_fut_decoder.',
 )
 
 #: Rows of ``cams_embeds``: the camera order the encoder was fed in.

@@ -10,13 +10,11 @@ from mmengine.registry import DefaultScope, build_from_cfg
 
 from mmdet3d.registry import MODELS
 from mmdet3d.utils import register_all_modules
+from projects.paver.models.initializers import (PaverPretrainedInit,
+                                                load_encoder_weights)
+from projects.paver.transfer import ENCODER_LAYERS, is_transferable
 
 register_all_modules(init_default_scope=True)
-import projects.paver.models  # noqa: E402,F401
-from projects.paver.models.initializers import (  # noqa: E402
-    PaverPretrainedInit, load_encoder_weights)
-from projects.paver.transfer import (  # noqa: E402
-    ENCODER_LAYERS, is_transferable)
 
 IMG_HW = (64, 96)
 
@@ -63,17 +61,19 @@ def _encoder_equal(a, b, keys=None):
 
 
 def test_registered_for_every_scope(tmp_path):
-    import mmdet.registry
-    import mmdet3d.registry
     import mmengine.registry
+
+    import mmdet3d.registry
+    import mmdet.registry
     for registry in (mmengine.registry.WEIGHT_INITIALIZERS,
                      mmdet.registry.WEIGHT_INITIALIZERS,
                      mmdet3d.registry.WEIGHT_INITIALIZERS):
         assert registry.get('PaverPretrained') is PaverPretrainedInit
     ckpt = str(tmp_path / 'x.pth')
     with DefaultScope.overwrite_default_scope('mmdet3d'):
-        init = build_from_cfg(dict(type='PaverPretrained', checkpoint=ckpt),
-                              mmengine.registry.WEIGHT_INITIALIZERS)
+        init = build_from_cfg(
+            dict(type='PaverPretrained', checkpoint=ckpt),
+            mmengine.registry.WEIGHT_INITIALIZERS)
     assert isinstance(init, PaverPretrainedInit) and init.checkpoint == ckpt
     with pytest.raises(FileNotFoundError, match='x.pth'):
         init(torch.nn.Linear(2, 2))
@@ -88,8 +88,10 @@ def test_downstream_model_gets_the_encoder_and_identical_bev(
     monkeypatch.setattr(ppi, 'print_log',
                         lambda msg, **kwargs: logs.append(msg))
     src, path = source
-    down = _build(small_model_cfg, seed=1,
-                  init_cfg=dict(type='PaverPretrained', checkpoint=path))
+    down = _build(
+        small_model_cfg,
+        seed=1,
+        init_cfg=dict(type='PaverPretrained', checkpoint=path))
     assert _encoder_equal(src, down) == []
     # BN buffers and counters came along with the backbone.
     assert torch.equal(down.img_backbone.bn1.running_var,
@@ -97,8 +99,8 @@ def test_downstream_model_gets_the_encoder_and_identical_bev(
     # The PAVER head is not part of the encoder: it keeps its own init.
     assert not torch.equal(down.paver_head.mask_token,
                            src.paver_head.mask_token)
-    torch.testing.assert_close(_bev(down, make_metas), _bev(src, make_metas),
-                               rtol=0, atol=0)
+    torch.testing.assert_close(
+        _bev(down, make_metas), _bev(src, make_metas), rtol=0, atol=0)
     n_enc = sum(1 for k in src.state_dict() if is_transferable(k))
     n_head = sum(1 for k in src.state_dict() if k.startswith('paver_head.'))
     assert (f'{n_enc} loaded, 0 missing, 0 unexpected, 0 shape-mismatched '
@@ -111,8 +113,12 @@ def test_children_would_overwrite_the_load_without_init_children_first(
     """Why the option exists: BaseModule.init_weights defers only
     type='Pretrained'; the children's own init runs after ours."""
     src, path = source
-    down = _build(small_model_cfg, seed=1, init_cfg=dict(
-        type='PaverPretrained', checkpoint=path, init_children_first=False))
+    down = _build(
+        small_model_cfg,
+        seed=1,
+        init_cfg=dict(
+            type='PaverPretrained', checkpoint=path,
+            init_children_first=False))
     overwritten = _encoder_equal(src, down)
     assert 'img_backbone.conv1.weight' in overwritten
     assert any('encoder.layers.0.attentions.0' in k for k in overwritten)
@@ -121,12 +127,13 @@ def test_children_would_overwrite_the_load_without_init_children_first(
 def test_nothing_loaded_fails_loudly(source, small_model_cfg, tmp_path):
     src, _ = source
     head_only = str(tmp_path / 'head_only.pth')
-    torch.save(dict(state_dict=OrderedDict(
-        (k, v) for k, v in src.state_dict().items()
-        if k.startswith('paver_head.'))), head_only)
+    torch.save(
+        dict(
+            state_dict=OrderedDict((k, v) for k, v in src.state_dict().items()
+                                   if k.startswith('paver_head.'))), head_only)
     model = MODELS.build(copy.deepcopy(small_model_cfg))
-    with pytest.raises(RuntimeError,
-                       match='(?s)0 loaded.*nothing of the encoder loads'):
+    with pytest.raises(
+            RuntimeError, match='(?s)0 loaded.*nothing of the encoder loads'):
         PaverPretrainedInit(head_only)(model)
     # A prefix that matches nothing is the same failure.
     _, path = source
@@ -161,8 +168,8 @@ def test_partial_encoder_fails_with_counts_or_loads_when_allowed(
     assert (f'{bad_key}: checkpoint [10, 256], model [400, 256]') in msg
     assert 'img_neck.extra.weight: [3]' in msg
     # Nothing was copied by the refused load.
-    assert all(torch.equal(v, before[k])
-               for k, v in model.state_dict().items())
+    assert all(
+        torch.equal(v, before[k]) for k, v in model.state_dict().items())
 
     report = load_encoder_weights(model, partial, allow_partial=True)
     assert len(report['loaded']) == n_loaded
@@ -202,15 +209,20 @@ def test_mapping_loads_a_differently_named_layout(source, small_model_cfg,
     torch.manual_seed(4)
     down = _RenamedBEVModel(
         small_model_cfg,
-        init_cfg=dict(type='PaverPretrained', checkpoint=path,
-                      mapping=dict([('img_backbone.', 'backbone.'),
-                                    ('img_neck.', 'neck.'),
-                                    ('pts_bbox_head.', 'bev.')])))
+        init_cfg=dict(
+            type='PaverPretrained',
+            checkpoint=path,
+            mapping=dict([('img_backbone.', 'backbone.'),
+                          ('img_neck.', 'neck.'),
+                          ('pts_bbox_head.', 'bev.')])))
     down.init_weights()
     down.eval()
     ssd, dsd = src.state_dict(), down.state_dict()
-    renamed = {'img_backbone.': 'backbone.', 'img_neck.': 'neck.',
-               'pts_bbox_head.': 'bev.'}
+    renamed = {
+        'img_backbone.': 'backbone.',
+        'img_neck.': 'neck.',
+        'pts_bbox_head.': 'bev.'
+    }
     for k in (k for k in ssd if is_transferable(k)):
         prefix = next(p for p in renamed if k.startswith(p))
         assert torch.equal(dsd[renamed[prefix] + k[len(prefix):]], ssd[k]), k
