@@ -4,10 +4,10 @@ import os.path as osp
 
 import pytest
 from mmengine.config import Config
-from tests.conftest import PROJECT_ROOT
 
 from mmdet3d.registry import MODELS
 from projects.paver.structures import BEVGrid
+from tests.conftest import PROJECT_ROOT
 
 CONFIGS = sorted(glob.glob(osp.join(PROJECT_ROOT, 'configs', 'paver', '*.py')))
 # Spec section 5: PAVER head sizes.

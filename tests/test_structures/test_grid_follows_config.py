@@ -12,7 +12,6 @@ import pytest
 import torch
 import torch.nn.functional as F
 from mmengine.config import Config
-from tests.conftest import PROJECT_ROOT
 
 import projects.paver.datasets  # noqa: F401  (registers the transforms)
 import projects.paver.engine  # noqa: F401  (registers the hook)
@@ -20,6 +19,7 @@ import projects.paver.models  # noqa: F401  (registers the model)
 from mmdet3d.registry import HOOKS, MODELS, TRANSFORMS
 from projects.paver.structures import (FREE, NOMINAL_LIDAR2EGO, OCCUPIED,
                                        BEVGrid)
+from tests.conftest import PROJECT_ROOT
 
 GRID = BEVGrid((-10., -20., -2., 10., 20., 2.), (50, 50))
 EXPERIMENT = 'paver_vad-tiny_4xb4-cosine-20e_nus.py'
