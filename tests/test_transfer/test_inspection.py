@@ -74,6 +74,11 @@ def test_export(files):
     assert f'config    : {CONFIG_STEM}' in text
     assert f'source    : {osp.abspath(files["paver"])}' in text
     assert "img norm  : {'mean': [103.53" in text
+    # The checkpoint's stored config has only the normalisation: the other
+    # input rows are unknown, and BGR differs from VAD's config at HEAD.
+    assert info['meta']['contract_check']['mismatched'] == ['img_norm']
+    assert 'WARNING : 1 contract row(s) differ from hustvl/VAD' in text
+    assert 'unknown : no pretraining config in the checkpoint for' in text
 
 
 def test_damaged_checkpoint_lists_what_is_wrong(files):

@@ -11,7 +11,7 @@ from .key_schema import GROUP_NAMES, group_of, is_transferable, module_of
 # Plain meta fields the report shows.
 _META_KEYS = ('format', 'target', 'epoch', 'iter', 'config_name',
               'experiment_name', 'source_checkpoint', 'source_sha256', 'date',
-              'time', 'image_normalisation')
+              'time', 'image_normalisation', 'contract', 'contract_check')
 
 
 def _row_name(key: str) -> str:

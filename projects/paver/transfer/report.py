@@ -221,6 +221,7 @@ def format_inspection(path: str, info: Mapping) -> str:
     norm = meta.get('image_normalisation')
     if norm:
         lines.append(f'  img norm  : {norm}')
+    lines += format_contract_check(meta)
     lines += ['', format_table(info['table'])]
     if problems is not None and has_problems(problems):
         lines += ['', format_problems(problems, limit=10)]
