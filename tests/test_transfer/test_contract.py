@@ -80,3 +80,13 @@ def test_padded_size_and_norms():
     assert padded_size(1.0, 32) == (1600, 928)
     assert IMAGENET_RGB.to_rgb and not BGR_STD1.to_rgb
     assert IMAGENET_RGB.mean == BGR_STD1.mean[::-1]
+
+
+def test_camera_order_follows_the_dataset_type():
+    from projects.paver.structures import B2D_CAMERA_ORDER, VAD_CAMERA_ORDER
+    for dataset_type, order in (('PaverNuScenesDataset', VAD_CAMERA_ORDER),
+                                ('PaverB2DDataset', B2D_CAMERA_ORDER),
+                                ('SomeOtherDataset', None)):
+        cfg = dict(train_dataloader=dict(dataset=dict(type=dataset_type)))
+        got = contract_from_paver_config(cfg)['camera_order']
+        assert got == (list(order) if order else None), dataset_type

@@ -19,7 +19,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Dict, List, Mapping, Optional, Tuple
 
-from ..structures.conventions import VAD_CAMERA_ORDER
+from ..structures.conventions import B2D_CAMERA_ORDER, VAD_CAMERA_ORDER
 from .encoder_spec import EncoderSpec, spec_from_model_cfg
 
 #: Raw camera image size (W, H) of nuScenes (and Bench2Drive), pixels.
@@ -28,6 +28,7 @@ CAMERA_IMAGE_SIZE: Tuple[int, int] = (1600, 900)
 #: Camera order of the info files each PAVER dataset type reads.
 DATASET_CAMERA_ORDER: Dict[str, Tuple[str, ...]] = {
     'PaverNuScenesDataset': VAD_CAMERA_ORDER,
+    'PaverB2DDataset': B2D_CAMERA_ORDER,
 }
 
 
