@@ -182,6 +182,28 @@ def test_partial_encoder_fails_with_counts_or_loads_when_allowed(
                        src.state_dict()['img_backbone.conv1.weight'])
 
 
+def test_nan_or_inf_weights_are_refused_by_name(source, small_model_cfg,
+                                                tmp_path):
+    src, _ = source
+    sd = OrderedDict((k, v.clone()) for k, v in src.state_dict().items())
+    nan_key = 'img_neck.fpn_convs.0.conv.weight'
+    inf_key = 'pts_bbox_head.transformer.cams_embeds'
+    sd[nan_key].view(-1)[:3] = float('nan')
+    sd[inf_key][0, 0] = float('inf')
+    path = str(tmp_path / 'diverged.pth')
+    torch.save(dict(state_dict=sd), path)
+    model = _build(small_model_cfg, seed=2)
+    before = OrderedDict((k, v.clone()) for k, v in model.state_dict().items())
+    with pytest.raises(RuntimeError) as err:
+        load_encoder_weights(model, path, allow_partial=True)
+    msg = str(err.value)
+    assert '2 encoder tensors hold NaN or inf' in msg and path in msg
+    assert f'{nan_key}: 3 NaN, 0 inf' in msg
+    assert f'{inf_key}: 0 NaN, 1 inf' in msg
+    assert all(
+        torch.equal(v, before[k]) for k, v in model.state_dict().items())
+
+
 def test_prefix_loads_one_sub_tree(source, small_model_cfg):
     src, path = source
     cfg = copy.deepcopy(small_model_cfg)

@@ -12,7 +12,7 @@ from mmengine.model.weight_init import update_init_info
 from mmengine.registry import WEIGHT_INITIALIZERS
 
 from ...transfer import (checkpoint_kind, compare, format_problems,
-                         is_transferable, read_checkpoint)
+                         is_transferable, non_finite, read_checkpoint)
 
 Mapping_ = Union[Mapping[str, str], Sequence[Tuple[str, str]]]
 
@@ -94,7 +94,8 @@ def load_encoder_weights(module: nn.Module,
 
     Raises:
         RuntimeError: Nothing loaded, or only part of the encoder, naming
-            the checkpoint and the offending keys with shapes.
+            the checkpoint and the offending keys with shapes; or tensors
+            holding NaN / inf, named with their counts.
     """
     if is_model_wrapper(module):
         module = module.module
@@ -143,6 +144,15 @@ def load_encoder_weights(module: nn.Module,
         found='checkpoint',
         expected='model',
         shape_prefix='')
+    # NaN / inf weights (a diverged run) would silently poison every
+    # downstream step; the export tool refuses them too.
+    bad = non_finite(loaded)
+    if bad:
+        raise RuntimeError(
+            f'PaverPretrained: {where}: {len(bad)} encoder tensors hold NaN '
+            'or inf values, refusing to load them:\n' +
+            '\n'.join(f'  {k}: {what}' for k, what in bad[:10]) +
+            (f'\n  ... and {len(bad) - 10} more' if len(bad) > 10 else ''))
     if not loaded:
         msg = (f'{summary}\nnothing of the encoder loads (checkpoint kind: '
                f'{kind}, {len(encoder)} encoder tensors' +
