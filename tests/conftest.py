@@ -18,13 +18,31 @@ NUSCENES_DEMO_DIR = os.environ.get(
 NUSCENES_DEMO_INFO = 'n015-2018-07-24-11-22-45+0800.pkl'
 
 
+#: The subpackages that register PAVER's modules, as the configs'
+#: ``custom_imports`` name them (the package root registers nothing).
+REGISTERING_SUBPACKAGES = ('projects.paver.datasets', 'projects.paver.models',
+                           'projects.paver.evaluation',
+                           'projects.paver.engine')
+
+
 @pytest.fixture(scope='session', autouse=True)
-def _mmdet3d_scope():
-    """Resolve config types in mmdet3d's registries, as configs do through
-    ``default_scope='mmdet3d'``."""
-    import projects.paver  # noqa: F401  (registers PAVER's modules)
+def _register_modules():
+    """Register mmdet3d's and PAVER's modules once."""
+    import importlib
+
     from mmdet3d.utils import register_all_modules
+    for name in REGISTERING_SUBPACKAGES:
+        importlib.import_module(name)
     register_all_modules(init_default_scope=True)
+
+
+@pytest.fixture(autouse=True)
+def _mmdet3d_scope(_register_modules):
+    """Resolve config types in mmdet3d's registries, as configs do through
+    ``default_scope='mmdet3d'``, in every test: a Runner built by an earlier
+    test may have left its own default scope current."""
+    from mmengine.registry import init_default_scope
+    init_default_scope('mmdet3d')
 
 
 def _in_ci() -> bool:

@@ -101,6 +101,6 @@ def test_base_is_a_delta_with_the_same_pipeline():
     assert steps('paver_vad-base_4xb4-cosine-20e_nus.py') == tiny
     pseudo = steps('paver_vad-tiny-pseudo-lidar_4xb4-cosine-20e_nus.py', 'val')
     assert pseudo == [
-        'PaverPseudoLidarFromDepth' if t == 'LoadPointsFromFile' else t
+        'PaverPseudoLidarFromDepth' if t == 'PaverLoadPointsFromFile' else t
         for t in steps('paver_vad-tiny_4xb4-cosine-20e_nus.py', 'val')
     ]

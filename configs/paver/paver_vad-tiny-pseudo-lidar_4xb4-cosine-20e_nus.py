@@ -1,7 +1,7 @@
 # Pseudo-LiDAR target source (docs/method.md section 9): the same evidence map
 # and targets, built from per-camera metric depth maps unprojected into
 # LiDAR-frame points instead of the measured sweep. Everything else is the
-# VAD-Tiny recipe: only the LoadPointsFromFile step is replaced.
+# VAD-Tiny recipe: only the PaverLoadPointsFromFile step is replaced.
 # Depth files sit beside the images as ``<image name>.depth.png`` (uint16 mm of
 # camera-frame z, 0 = no depth), as tools/create_demo_data.py writes them; for
 # another depth source set depth_suffix / path_replace / depth_scale.
@@ -17,11 +17,11 @@ _points_ = dict(
     depth_scale=0.001,
     stride=8)
 train_pipeline = [
-    _points_ if step.type == 'LoadPointsFromFile' else step
+    _points_ if step.type == 'PaverLoadPointsFromFile' else step
     for step in _base_.train_pipeline
 ]
 test_pipeline = [
-    _points_ if step.type == 'LoadPointsFromFile' else step
+    _points_ if step.type == 'PaverLoadPointsFromFile' else step
     for step in _base_.test_pipeline
 ]
 train_dataloader = dict(dataset=dict(pipeline=train_pipeline))

@@ -148,33 +148,28 @@ def test_same_seed_same_noise_and_different_seed_differs():
     assert np.abs(a - base).max() < 5 * 0.3
 
 
-def test_noise_differs_between_epochs_and_workers(monkeypatch):
-    # Epochs with a long-lived transform (main process / persistent
-    # workers): the visit counter changes the draw.
+def test_noise_depends_on_epoch_not_on_visits_workers_or_rank(
+        monkeypatch):
     sampler = ActionSampler(seed=0)
-    first, second = _controls(sampler), _controls(sampler)
-    assert not np.allclose(first, second)
-
-    # Workers re-created every epoch start from a fresh copy (visit 0 again)
-    # but torch gives them a new seed (base_seed + worker id) each epoch.
-
-    def worker(wid, base_seed):
-        info = SimpleNamespace(id=wid, num_workers=2, seed=base_seed + wid)
-        monkeypatch.setattr(torch.utils.data, 'get_worker_info', lambda: info)
-        return _controls(ActionSampler(seed=0))
-
-    w0_epoch0 = worker(0, 1234567890123)
-    w1_epoch0 = worker(1, 1234567890123)
-    w0_epoch1 = worker(0, 987654321)
-    assert not np.allclose(w0_epoch0, w1_epoch0)
-    assert not np.allclose(w0_epoch0, w0_epoch1)
-    assert not np.allclose(w0_epoch0, first)
-    # ... and the same worker seed reproduces the same draw
-    np.testing.assert_array_equal(w0_epoch0, worker(0, 1234567890123))
-    # distributed ranks whose workers got the same torch seed still differ
-    import projects.paver.datasets.transforms.action_sampler as module
-    monkeypatch.setattr(module, '_rank', lambda: 1)
-    assert not np.allclose(w0_epoch0, worker(0, 1234567890123))
+    epoch0 = sampler(_results())['action_controls']
+    # Seeing a token again in the same epoch (a resumed run, a padded
+    # distributed batch) draws the same noise: no hidden visit counter.
+    np.testing.assert_array_equal(epoch0,
+                                  sampler(_results())['action_controls'])
+    epoch1 = sampler(dict(_results(), epoch=1))['action_controls']
+    assert not np.allclose(epoch0, epoch1)
+    np.testing.assert_array_equal(
+        epoch1, ActionSampler(seed=0)(dict(_results(),
+                                           epoch=1))['action_controls'])
+    # Worker and rank do not enter.
+    info = SimpleNamespace(id=1, num_workers=2, seed=1234567890123)
+    monkeypatch.setattr(torch.utils.data, 'get_worker_info', lambda: info)
+    from mmengine import dist
+    monkeypatch.setattr(dist, 'get_rank', lambda *a: 1)
+    np.testing.assert_array_equal(
+        epoch0, ActionSampler(seed=0)(_results())['action_controls'])
+    with pytest.raises(ValueError, match='epoch'):
+        sampler(dict(_results(), epoch=-1))
 
 
 def test_noise_statistics():
@@ -213,8 +208,8 @@ def test_speed_and_lidar2ego_inputs():
         ActionSampler(num_steps=0)
 
 
-class _SameTokenDataset(torch.utils.data.Dataset):
-    """Four items of one token, so only worker and epoch can differ."""
+class _EpochDataset(torch.utils.data.Dataset):
+    """Four samples; indices from PaverEpochSampler carry the epoch."""
 
     def __init__(self) -> None:
         self.sampler = ActionSampler(seed=0)
@@ -223,22 +218,43 @@ class _SameTokenDataset(torch.utils.data.Dataset):
         return 4
 
     def __getitem__(self, idx: int) -> np.ndarray:
-        return self.sampler(_results(token='same'))['action_controls']
+        epoch, i = divmod(idx, 4)
+        return self.sampler(dict(_results(token=f't{i}'),
+                                 epoch=epoch))['action_controls']
 
 
-def _two_epochs(torch_seed: int) -> list:
-    torch.manual_seed(torch_seed)  # what mmengine's randomness.seed does
+def _epochs(num_workers: int, persistent: bool) -> list:
+    from projects.paver.datasets.samplers import PaverEpochSampler
+    dataset = _EpochDataset()
+    sampler = PaverEpochSampler(dataset, shuffle=False, seed=0)
     loader = torch.utils.data.DataLoader(
-        _SameTokenDataset(), batch_size=None, num_workers=2)
-    return [np.stack([x.numpy() for x in loader]) for _ in range(2)]
+        dataset, batch_size=None, sampler=sampler, num_workers=num_workers,
+        persistent_workers=persistent)
+    out = []
+    for epoch in range(2):
+        sampler.set_epoch(epoch)
+        out.append(np.stack([x.numpy() for x in loader]))
+    return out
 
 
-def test_real_dataloader_workers_and_epochs():
-    run = _two_epochs(0)
-    # items 0, 2 come from worker 0 and 1, 3 from worker 1 (round robin)
-    assert not np.allclose(run[0][0], run[0][1])  # workers differ
-    assert not np.allclose(run[0][0], run[0][2])  # visits differ
-    assert not np.allclose(run[0], run[1])  # re-created workers: new epoch
-    again = _two_epochs(0)
-    np.testing.assert_array_equal(run[0], again[0])  # reproducible
-    np.testing.assert_array_equal(run[1], again[1])
+def test_real_dataloader_noise_is_per_epoch_whatever_the_workers():
+    main = _epochs(0, False)
+    assert not np.allclose(main[0][0], main[0][1])  # samples differ
+    assert not np.allclose(main[0], main[1])  # epochs differ
+    for workers, persistent in ((2, False), (2, True), (1, True)):
+        got = _epochs(workers, persistent)
+        np.testing.assert_array_equal(got[0], main[0])
+        np.testing.assert_array_equal(got[1], main[1])
+
+
+def test_speed_rules_raise_instead_of_clamping():
+    sampler = ActionSampler(test_mode=True)
+    with pytest.raises(ValueError, match='-5 m/s is outside'):
+        sampler(_results(speed=-5.0))
+    with pytest.raises(ValueError, match='80 m/s is outside'):
+        sampler(_results(speed=80.0))
+    with pytest.raises(TypeError, match="'7.5'"):
+        sampler(_results(speed='7.5'))
+    assert np.isfinite(sampler(_results(speed=0.0))['action_states']).all()
+    with pytest.raises(ValueError, match='default_speed'):
+        ActionSampler(default_speed=-1.0)

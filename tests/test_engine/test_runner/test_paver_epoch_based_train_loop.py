@@ -48,17 +48,17 @@ def _runner(work_dir, max_iters_before_stop=None, resume=False):
         work_dir=str(work_dir),
         train_dataloader=dict(
             batch_size=2, num_workers=0,
-            sampler=dict(type='mmdet3d.PaverEpochSampler', shuffle=True,
+            sampler=dict(type='PaverEpochSampler', shuffle=True,
                          seed=7),
             collate_fn=dict(type='pseudo_collate'),
             dataset=dict(type='_IndexDataset', lazy_init=False)),
         optim_wrapper=dict(optimizer=dict(type='SGD', lr=0.01)),
-        train_cfg=dict(type='mmdet3d.PaverEpochBasedTrainLoop', max_epochs=2),
+        train_cfg=dict(type='PaverEpochBasedTrainLoop', max_epochs=2),
         default_hooks=dict(checkpoint=dict(
             type='CheckpointHook', interval=3, by_epoch=False)),
         randomness=dict(seed=0),
         resume=resume,
-        default_scope='mmengine')
+        default_scope='mmdet3d')
     runner = Runner(**cfg)
     if max_iters_before_stop is not None:
         # Stand-in for a kill: the first run stops after 6 iterations.

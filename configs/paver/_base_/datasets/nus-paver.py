@@ -8,11 +8,12 @@ dataset_type = 'PaverNuScenesDataset'
 data_root = 'data/nuscenes/'
 
 _image_steps_ = [
-    dict(type='LoadMultiViewImageFromFiles', num_views=6),
+    dict(type='PaverLoadMultiViewImageFromFiles', num_views=6),
     dict(type='PaverMultiViewScalePad', scale=None, size_divisor=32),
 ]
 _target_steps_ = [
-    dict(type='LoadPointsFromFile', coord_type='LIDAR', load_dim=5, use_dim=5),
+    dict(type='PaverLoadPointsFromFile', coord_type='LIDAR', load_dim=5,
+         use_dim=5),
     dict(type='LidarEvidenceTransform', bev_grid=None),
 ]
 _pack_ = dict(type='PaverPack3DInputs', keys=('img', ))
@@ -33,7 +34,9 @@ train_dataloader = dict(
     batch_size=4,
     num_workers=4,
     persistent_workers=True,
-    sampler=dict(type='DefaultSampler', shuffle=True),
+    # DefaultSampler's order, with the epoch in each index (the action noise
+    # is seeded by seed, token and epoch) and a mid-epoch start on resume.
+    sampler=dict(type='PaverEpochSampler', shuffle=True),
     dataset=dict(
         type=dataset_type,
         data_root=data_root,

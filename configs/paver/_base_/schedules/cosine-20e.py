@@ -26,8 +26,11 @@ param_scheduler = [
         convert_to_iter_based=True),
 ]
 
+# EpochBasedTrainLoop that resumes an interrupted epoch where it stopped.
 train_cfg = dict(
-    type='EpochBasedTrainLoop', max_epochs=max_epochs, val_interval=max_epochs)
+    type='PaverEpochBasedTrainLoop',
+    max_epochs=max_epochs,
+    val_interval=max_epochs)
 val_cfg = dict(type='ValLoop')
 test_cfg = dict(type='TestLoop')
 

@@ -1,8 +1,9 @@
 """Rule-based candidate ego motions for the PAVER targets (docs/method.md,
 section 2)."""
 import math
+import numbers
 import zlib
-from typing import Dict, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 from mmcv.transforms import BaseTransform
@@ -17,24 +18,6 @@ __all__ = ['ActionSampler']
 _MASK32 = 0xFFFFFFFF
 
 
-def _worker_seed() -> int:
-    """Seed of the current DataLoader worker, 0 in the main process.
-
-    torch gives worker ``i`` the seed ``base_seed + i``, where ``base_seed``
-    is drawn from the main process' torch generator each time the loader's
-    iterator (and so the workers) is created.
-    """
-    import torch.utils.data
-    info = torch.utils.data.get_worker_info()
-    return 0 if info is None else int(info.seed)
-
-
-def _rank() -> int:
-    """Distributed rank (0 without a process group)."""
-    from mmengine.dist import get_rank
-    return int(get_rank())
-
-
 @TRANSFORMS.register_module()
 class ActionSampler(BaseTransform):
     """Control families tiled over S slots, perturbed, rolled out T steps.
@@ -42,9 +25,9 @@ class ActionSampler(BaseTransform):
     The families are every pair of ``accels`` x ``yaw_rates``; slot ``s``
     takes family ``s % F``. In training each slot's acceleration and yaw rate
     get independent Gaussian noise; with ``test_mode=True`` there is none.
-    Each slot is rolled out from the sample's ego speed with the spec's
-    equations (:func:`~projects.paver.ops.action_rollout.rollout_controls`)
-    and mapped to the LiDAR/BEV frame through ``inv(lidar2ego)``.
+    Each slot is rolled out from the sample's ego speed with the equations of
+    docs/method.md section 2
+    (:func:`~projects.paver.ops.action_rollout.rollout_controls`) and mapped to the LiDAR/BEV frame through ``inv(lidar2ego)``.
 
     Defaults (ours): S = 12 (4 x 3 families, each once), T = 6 steps of
     0.5 s (VAD's 3 s planning horizon), accelerations (-2, -1, 0, 1) m/s^2
@@ -56,26 +39,29 @@ class ActionSampler(BaseTransform):
     cells in training (paper: 2.66 %), all in the forward half of the ego
     frame.
 
-    Randomness, reproducible yet fresh: every sample draws its noise from its
-    own ``numpy.random.Generator`` seeded by ``SeedSequence([seed,
-    crc32(token), worker_seed (64 bit), visit, rank])``:
+    Randomness, reproducible yet fresh, and the same after a resume: every
+    sample draws its noise from its own ``numpy.random.Generator`` seeded by
+    ``SeedSequence([seed, crc32(token), epoch])``, state that a checkpoint
+    restores rather than state a worker process keeps:
 
-    - ``worker_seed`` is ``torch.utils.data.get_worker_info().seed`` (0 in
-      the main process). It differs between workers and, because torch draws
-      a new base seed from the main process' generator whenever the workers
-      are (re)created, between epochs of non-persistent workers. mmengine's
-      ``worker_init_fn`` seeds numpy with the *same* value every epoch, so the
-      global numpy state would repeat the noise epoch after epoch; it is
-      never used here.
-    - ``visit`` counts how often this transform object has seen this token.
-      It changes between epochs when the object lives on (main-process
-      loading, ``persistent_workers=True``).
-    - ``rank`` is the distributed rank: mmengine seeds every rank's torch
-      alike by default, so without it two ranks' (persistent) workers could
-      draw the same noise for a token seen by each in a different epoch.
-    - ``seed`` is the constructor argument; with the runner's
-      ``randomness.seed`` set, torch's draws of ``base_seed`` repeat too, so
-      a rerun reproduces the same noise.
+    - ``epoch`` is ``results['epoch']``, which the PAVER datasets take from
+      :class:`~projects.paver.datasets.samplers.PaverEpochSampler`'s
+      indices (0 when absent, e.g. a tool calling the pipeline directly):
+      each epoch draws new noise, and a run killed and resumed mid-epoch
+      draws exactly what the uninterrupted run draws.
+    - ``token`` makes samples independent of each other.
+    - ``seed`` is the constructor argument (``tools/analysis/audit_targets.py
+      --seed`` sets it).
+
+    Nothing depends on the worker, the number of workers or the rank, so 1
+    and N processes build the same targets, and mmengine's ``worker_init_fn``
+    (which seeds numpy's global state alike every epoch) is never relied on.
+
+    Speed rules: ``ego_speed`` must be a real number in ``[0, max_speed]``
+    m/s (the datasets apply their fallbacks before this step); a missing or
+    non-finite value uses ``default_speed`` when one is configured; anything
+    else (a string, a negative or an implausible speed) raises naming the
+    sample, never silently clamped.
 
     Required keys:
         - ego_speed (float): current speed, m/s (``default_speed`` if absent
@@ -84,6 +70,8 @@ class ActionSampler(BaseTransform):
           ``results['lidar_points']['lidar2ego']`` (mmdet3d info layout).
         - token (str): sample token (``sample_idx`` if absent); seeds the
           noise.
+        - epoch (int, optional): training epoch; seeds the noise (0 if
+          absent).
 
     Added keys:
         - action_states (np.ndarray): float32 (S, T, 4) ego frame ``(x, y,
@@ -106,6 +94,8 @@ class ActionSampler(BaseTransform):
         test_mode (bool): No noise (evaluation).
         default_speed (float, optional): Speed used when ``ego_speed`` is
             missing or not finite; None raises instead.
+        max_speed (float): Largest accepted ``ego_speed``, m/s (at 80 m/s
+            every rollout leaves VAD's 30 m forward range in one step).
     """
 
     def __init__(self,
@@ -118,7 +108,8 @@ class ActionSampler(BaseTransform):
                  yaw_rate_noise: float = 0.04,
                  seed: int = 0,
                  test_mode: bool = False,
-                 default_speed: Optional[float] = None) -> None:
+                 default_speed: Optional[float] = None,
+                 max_speed: float = 50.0) -> None:
         if num_slots < 1 or num_steps < 1 or not dt > 0:
             raise ValueError('ActionSampler needs num_slots >= 1, num_steps '
                              f'>= 1, dt > 0; got {num_slots}, {num_steps}, '
@@ -135,43 +126,59 @@ class ActionSampler(BaseTransform):
         self.yaw_rate_noise = float(yaw_rate_noise)
         self.seed = int(seed)
         self.test_mode = bool(test_mode)
+        self.max_speed = float(max_speed)
         self.default_speed = (None if default_speed is None else
                               float(default_speed))
+        if self.default_speed is not None and not (
+                0 <= self.default_speed <= self.max_speed):
+            raise ValueError(f'default_speed must be in [0, {max_speed}] '
+                             f'm/s, got {default_speed}')
         self._base_controls = tile_controls(
             control_families(self.accels, self.yaw_rates), self.num_slots)
-        self._visits: Dict[str, int] = {}
 
-    def sample_generator(self, token: str) -> np.random.Generator:
-        """The noise generator of one visit of one sample (see class doc)."""
-        visit = self._visits.get(token, 0)
-        self._visits[token] = visit + 1
-        wseed = _worker_seed() & ((1 << 64) - 1)
+    def sample_generator(self, token: str,
+                         epoch: int = 0) -> np.random.Generator:
+        """The noise generator of one sample in one epoch (see class
+        doc)."""
+        if int(epoch) < 0:
+            raise ValueError(f'epoch must be >= 0, got {epoch}')
         entropy = [
             self.seed & _MASK32, (self.seed >> 32) & _MASK32,
-            zlib.crc32(token.encode('utf-8')), wseed & _MASK32, wseed >> 32,
-            visit,
-            _rank()
+            zlib.crc32(token.encode('utf-8')),
+            int(epoch)
         ]
         return np.random.default_rng(np.random.SeedSequence(entropy))
 
-    def controls(self, token: str) -> np.ndarray:
+    def controls(self, token: str, epoch: int = 0) -> np.ndarray:
         """Per-slot ``(a, w)`` (S, 2) float64, perturbed unless test mode."""
         if self.test_mode:
             return self._base_controls.copy()
-        rng = self.sample_generator(token)
+        rng = self.sample_generator(token, epoch)
         noise = rng.standard_normal((self.num_slots, 2))
         return self._base_controls + noise * np.array(
             [self.accel_noise, self.yaw_rate_noise])
 
     def _speed(self, results: dict) -> float:
         v0 = results.get('ego_speed')
-        if v0 is not None and math.isfinite(float(v0)):
-            return max(float(v0), 0.0)
-        if self.default_speed is None:
-            raise KeyError("ActionSampler needs a finite results['ego_speed'] "
-                           f'(m/s), got {v0!r}; set default_speed to fall '
-                           'back')
-        return self.default_speed
+        token = results.get('token', '?')
+        if v0 is not None and (isinstance(v0, (bool, str, bytes))
+                               or not isinstance(v0, numbers.Real)):
+            raise TypeError(f'ActionSampler: sample {token}: ego_speed must '
+                            f'be a real number (m/s), got {v0!r}')
+        if v0 is None or not math.isfinite(float(v0)):
+            if self.default_speed is None:
+                raise KeyError('ActionSampler needs a finite '
+                               f"results['ego_speed'] (m/s), got {v0!r} "
+                               f'(sample {token}); set default_speed to fall '
+                               'back')
+            return self.default_speed
+        v0 = float(v0)
+        if not 0 <= v0 <= self.max_speed:
+            raise ValueError(f'ActionSampler: sample {token}: ego_speed '
+                             f'{v0:g} m/s is outside [0, {self.max_speed:g}]'
+                             ' (the datasets fall back to another speed '
+                             'source before this step)')
+        return v0
 
     @staticmethod
     def _lidar2ego(results: dict) -> np.ndarray:
@@ -192,7 +199,7 @@ class ActionSampler(BaseTransform):
         """Add ``action_states``, ``action_centers``, ``action_headings`` and
         ``action_controls``."""
         token = str(results.get('token', results.get('sample_idx', '')))
-        controls = self.controls(token)
+        controls = self.controls(token, int(results.get('epoch', 0)))
         states = rollout_controls(
             self._speed(results), controls[:, 0], controls[:, 1],
             self.num_steps, self.dt)
@@ -211,4 +218,5 @@ class ActionSampler(BaseTransform):
                 f'accel_noise={self.accel_noise}, '
                 f'yaw_rate_noise={self.yaw_rate_noise}, seed={self.seed}, '
                 f'test_mode={self.test_mode}, '
-                f'default_speed={self.default_speed})')
+                f'default_speed={self.default_speed}, '
+                f'max_speed={self.max_speed})')
