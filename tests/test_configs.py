@@ -35,7 +35,8 @@ def test_config_builds(path):
         expected -= 4 * 256  # the first layer loses its (x, y, psi, v) inputs
     assert head_params == expected
     tiny = 'vad-tiny' in name or 'genad' in name  # GenAD: Tiny's encoder
-    grid = (100, 100) if tiny else (200, 200)
+    uniad = 'uniad-tiny' in name  # Bench2DriveZoo's UniAD-Tiny: 100 x 100
+    grid = (100, 100) if tiny or uniad else (200, 200)
     assert model.pts_bbox_head.bev_embedding.weight.shape == (grid[0] *
                                                               grid[1], 256)
     pipeline = cfg.train_dataloader.dataset.pipeline
@@ -44,7 +45,17 @@ def test_config_builds(path):
     assert tuple(evidence['bev_grid']['bev_hw']) == grid
     scale = next(t for t in pipeline
                  if t['type'] == 'PaverMultiViewScalePad')['scale']
-    assert scale == (0.4 if tiny else 0.8)
+    assert scale == (1.0 if uniad else 0.4 if tiny else 0.8)
+    b2d = name.endswith('_b2d.py') or name.endswith('_b2d-demo.py')
+    assert cfg.train_dataloader.dataset.type == ('PaverB2DDataset' if b2d else
+                                                 'PaverNuScenesDataset')
+    assert list(cfg.bev_grid.point_cloud_range) == ([
+        -51.2, -51.2, -5.0, 51.2, 51.2, 3.0
+    ] if uniad else [-15.0, -30.0, -2.0, 15.0, 30.0, 2.0])
+    if uniad or b2d:  # UniAD-Tiny's and VAD-B2D's 4 levels and 3 / 6 layers
+        layers = model.pts_bbox_head.transformer.encoder.layers
+        assert model.img_neck.num_outs == 4
+        assert len(layers) == (3 if uniad else 6)
     assert model.paver_head.use_mask == ('nomask' not in name)
     assert model.paver_head.use_action_state == ('noactionstate' not in name)
 

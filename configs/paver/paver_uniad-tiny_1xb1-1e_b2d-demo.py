@@ -1,0 +1,46 @@
+# UniAD-Tiny's encoder and the 10K head, pretrained on the built-in
+# Bench2Drive demo clip (tools/create_b2d_demo_data.py --out
+# data/paver_b2d_demo --infos data/paver_b2d_demo/infos) for one epoch on
+# CPU, at UniAD-Tiny's real input (6 x 1600 x 928) and grid, so that its
+# export is a uniad-tiny-b2d encoder that Bench2DriveZoo's config accepts.
+# 3 frames / 1 sample per iteration = 3 iterations.
+_base_ = ['./paver_uniad-tiny_4xb4-cosine-20e_b2d.py']
+
+# Offline demo: no ImageNet download, the backbone starts from scratch.
+model = dict(img_backbone=dict(init_cfg=None))
+
+data_root = 'data/paver_b2d_demo/'
+_demo_loader_ = dict(batch_size=1, num_workers=0, persistent_workers=False)
+train_dataloader = dict(
+    _demo_loader_,
+    dataset=dict(data_root=data_root, ann_file='infos/b2d_infos_train.pkl'))
+val_dataloader = dict(
+    _demo_loader_,
+    dataset=dict(data_root=data_root, ann_file='infos/b2d_infos_val.pkl'))
+test_dataloader = val_dataloader
+
+# 10x the recipe's lr, as the nuScenes demo.
+optim_wrapper = dict(optimizer=dict(lr=5e-4))
+
+max_epochs = 1
+train_cfg = dict(max_epochs=max_epochs, val_interval=max_epochs)
+# The recipe's 500-iteration warmup is longer than the demo: warm up over 2.
+param_scheduler = [
+    dict(
+        type='LinearLR', start_factor=1.0 / 3, by_epoch=False, begin=0, end=2),
+    dict(
+        type='CosineAnnealingLR',
+        by_epoch=True,
+        begin=0,
+        end=max_epochs,
+        T_max=max_epochs,
+        eta_min_ratio=1e-3,
+        convert_to_iter_based=True),
+]
+default_hooks = dict(logger=dict(interval=1))
+# Every 10th iteration and validation batch (the base's hook, same grid).
+custom_hooks = [
+    dict(hook, interval=10, val_interval=10) for hook in _base_.custom_hooks
+]
+log_processor = dict(window_size=1)
+randomness = dict(seed=0)
