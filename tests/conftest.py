@@ -80,7 +80,12 @@ def nuscenes_demo_sweep(nuscenes_demo_dir: str):
     return np.fromfile(path, dtype=np.float32).reshape(-1, 5)
 
 
-DEMO_FRAMES = 3  # enough for a prev/next chain with an interior frame
+# The demo of the tests: two training scenes (3 keyframes, enough for a
+# prev/next chain with an interior frame, and 2) and two validation scenes
+# of 2, each its own layout; train and val share no scene.
+DEMO_TRAIN_FRAMES = (3, 2)
+DEMO_VAL_FRAMES = (2, 2)
+DEMO_FRAMES = DEMO_TRAIN_FRAMES[0]  # keyframes of the first scene
 DEMO_INFO_TRAIN = 'vad_nuscenes_infos_temporal_train.pkl'
 DEMO_INFO_VAL = 'vad_nuscenes_infos_temporal_val.pkl'
 
@@ -97,22 +102,28 @@ def load_tool(name: str):
 
 @pytest.fixture(scope='session')
 def demo_root(tmp_path_factory) -> str:
-    """The built-in demo scene (seed 0, DEMO_FRAMES keyframes), generated
-    once per session; info files are written elsewhere (see demo_scene)."""
+    """The built-in demo (seed 0, scenes of DEMO_TRAIN_FRAMES and
+    DEMO_VAL_FRAMES keyframes), generated once per session; info files are
+    written elsewhere (see demo_scene)."""
     from projects.paver.demo import generate_demo_scene
     root = tmp_path_factory.getbasetemp() / 'paver_demo'
     if not (root / 'demo_meta.json').is_file():
         generate_demo_scene(
-            str(root), seed=0, num_frames=DEMO_FRAMES, verbose=False)
+            str(root),
+            seed=0,
+            train_frames=DEMO_TRAIN_FRAMES,
+            val_frames=DEMO_VAL_FRAMES,
+            verbose=False)
     return str(root)
 
 
 @pytest.fixture(scope='session')
 def demo_scene(demo_root, tmp_path_factory) -> dict:
-    """The demo scene converted to VAD infos, with and without its CAN bus.
+    """The demo converted to VAD infos, with and without its CAN bus.
 
     Returns dict(root, meta, infos, infos_val, infos_no_can): the info
-    entries are absolute paths of the train / val / no-CAN train files.
+    entries are absolute paths of the train / val / no-CAN train files (the
+    converter splits the scenes by their v1.0-mini names).
     """
     import json
 

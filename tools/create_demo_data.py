@@ -1,10 +1,11 @@
-"""Write PAVER's built-in demo scene, a small synthetic nuScenes scene.
+"""Write PAVER's built-in demo: small synthetic nuScenes scenes.
 
     python tools/create_demo_data.py --out data/paver_demo [--seed 0] \\
-        [--num-frames 10]
+        [--train-frames 4 4] [--val-frames 3 3]
 
-What is written, and how, is documented in
-:mod:`projects.paver.demo.nuscenes_writer`.
+Two training scenes of 4 keyframes and two validation scenes of 3 by
+default, each with its own layout. What is written, and how, is documented
+in :mod:`projects.paver.demo.nuscenes_writer`.
 """
 import argparse
 from typing import Optional, Sequence
@@ -18,7 +19,17 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         '--out', default='data/paver_demo', help='output nuScenes root')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument(
-        '--num-frames', type=int, default=10, help='keyframes at 2 Hz, 2..40')
+        '--train-frames',
+        type=int,
+        nargs='+',
+        default=[4, 4],
+        help='keyframes (2 Hz, 2..40) of each training scene, 1 to 8 scenes')
+    parser.add_argument(
+        '--val-frames',
+        type=int,
+        nargs='+',
+        default=[3, 3],
+        help='keyframes of each validation scene, 1 or 2 scenes')
     parser.add_argument(
         '--version', default='v1.0-mini', help='name of the table folder')
     parser.add_argument('--quiet', action='store_true')
@@ -26,7 +37,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     return generate_demo_scene(
         args.out,
         args.seed,
-        args.num_frames,
+        args.train_frames,
+        args.val_frames,
         args.version,
         verbose=not args.quiet)
 

@@ -7,7 +7,7 @@ from typing import Tuple
 import cv2
 import numpy as np
 
-from .scene_layout import (GROUND_C, GROUND_N, HIT_GROUND, HIT_NONE,
+from .scene_layout import (DEMO_LAYOUT, HIT_GROUND, HIT_NONE, SceneLayout,
                            ground_material)
 
 IMG_W, IMG_H = 1600, 900
@@ -44,11 +44,14 @@ def _clip_near(poly: np.ndarray, near: float = 0.05) -> np.ndarray:
 
 
 def render_camera(
-        cam_pose: np.ndarray, intrinsic: Tuple[float, float, float],
-        boxes: dict, num_agents: int
+    cam_pose: np.ndarray,
+    intrinsic: Tuple[float, float, float],
+    boxes: dict,
+    num_agents: int,
+    layout: SceneLayout = DEMO_LAYOUT
 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Ray-cast one pinhole camera (camera-to-scene ``cam_pose``) against
-    ground and boxes.
+    the ground of ``layout`` and boxes.
 
     Returns the BGR image (900, 1600, 3) uint8, the camera-frame z depth
     (900, 1600) float64 (inf where nothing is hit), the visible pixel count
@@ -59,7 +62,8 @@ def render_camera(
     xn32, yn32 = xn.astype(np.float32)[None], yn.astype(np.float32)[:, None]
     rot, origin = cam_pose[:3, :3], cam_pose[:3, 3]
     # Ground: per plane the rate n . d is separable in the pixel coordinates.
-    n_cam, g0 = GROUND_N @ rot, GROUND_N @ origin + GROUND_C
+    ground_n, ground_c = layout.ground_planes()
+    n_cam, g0 = ground_n @ rot, ground_n @ origin + ground_c
     zbuf = np.full((IMG_H, IMG_W), np.inf, np.float32)
     for k in range(len(g0)):
         rate = np.float32(n_cam[k, 0]) * xn32 + np.float32(
@@ -126,7 +130,8 @@ def render_camera(
     hashed = np.sin(np.floor(px * 4) * 12.9898 +
                     np.floor(py * 4) * 78.233) * 43758.5453
     speckle = (0.92 + 0.16 * (hashed - np.floor(hashed))).astype(np.float32)
-    flat[idx] = MATERIAL_BGR[ground_material(px, py)] * speckle[:, None]
+    flat[idx] = MATERIAL_BGR[ground_material(px, py, layout)] * speckle[:,
+                                                                        None]
     if face_colours:
         idx = np.flatnonzero(face_id >= 0)
         flat[idx] = np.array(face_colours, np.float32)[face_id.ravel()[idx]]

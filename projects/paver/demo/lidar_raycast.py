@@ -6,7 +6,7 @@ from typing import Tuple
 
 import numpy as np
 
-from .scene_layout import (GROUND_C, GROUND_N, HIT_GROUND, HIT_NONE,
+from .scene_layout import (DEMO_LAYOUT, HIT_GROUND, HIT_NONE, SceneLayout,
                            ground_material)
 
 # HDL-32E; ring 0 is the lowest beam.
@@ -58,8 +58,11 @@ def _cast_boxes(
     return t_best, box_best, normal
 
 
-def lidar_sweep(lidar_pose: np.ndarray, boxes: dict,
-                rng: np.random.Generator) -> Tuple[np.ndarray, np.ndarray]:
+def lidar_sweep(
+        lidar_pose: np.ndarray,
+        boxes: dict,
+        rng: np.random.Generator,
+        layout: SceneLayout = DEMO_LAYOUT) -> Tuple[np.ndarray, np.ndarray]:
     """Ray-cast one instantaneous 32-beam sweep.
 
     Args:
@@ -67,6 +70,7 @@ def lidar_sweep(lidar_pose: np.ndarray, boxes: dict,
         boxes (dict): ``box_set`` at the sweep time, with the ego body.
         rng (np.random.Generator): Range noise (1 cm), intensity noise,
             no-return points.
+        layout (SceneLayout): The ground the rays hit.
 
     Returns:
         tuple: Points (34688, 5) float32, LiDAR frame: x, y, z (m),
@@ -91,22 +95,23 @@ def lidar_sweep(lidar_pose: np.ndarray, boxes: dict,
             boxes['half'], axis=1)
     near = {k: v[reach < LIDAR_MAX_RANGE] for k, v in boxes.items()}
     t_box, idx, n_box = _cast_boxes(origin, dirs, near)
-    rate = dirs @ GROUND_N.T  # (N, K)
+    ground_n, ground_c = layout.ground_planes()
+    rate = dirs @ ground_n.T  # (N, K)
     with np.errstate(divide='ignore'):
-        t_pl = np.where(rate < -1e-12, -(GROUND_N @ origin + GROUND_C) / rate,
+        t_pl = np.where(rate < -1e-12, -(ground_n @ origin + ground_c) / rate,
                         np.inf)
     k = np.argmin(t_pl, 1)
     t_gr = t_pl[np.arange(len(k)), k]
     use_box = t_box < t_gr
     t = np.where(use_box, t_box, t_gr)
     kind = np.where(use_box, near['kind'][np.maximum(idx, 0)], HIT_GROUND)
-    n_gr = GROUND_N[k] / np.linalg.norm(GROUND_N[k], axis=1, keepdims=True)
+    n_gr = ground_n[k] / np.linalg.norm(ground_n[k], axis=1, keepdims=True)
     normal = np.where(use_box[:, None], n_box, n_gr)
     hit_pts = origin + t[:, None] * dirs
     refl = np.where(use_box, near['refl'][np.maximum(idx, 0)], 0.0)
     ground = ~use_box & np.isfinite(t)
     refl[ground] = MATERIAL_REFL[ground_material(hit_pts[ground, 0],
-                                                 hit_pts[ground, 1])]
+                                                 hit_pts[ground, 1], layout)]
     miss = ~np.isfinite(t) | (t > LIDAR_MAX_RANGE)
     kind[miss] = HIT_NONE
     cos_inc = np.abs(np.sum(normal * dirs, 1))
