@@ -1,4 +1,4 @@
-"""VAD-format infos from the demo scene through nuscenes-devkit
+"""VAD-format infos from the demo scenes through nuscenes-devkit
 (projects.paver.dataset_converters and its command line,
 tools/create_data.py)."""
 import json
@@ -10,8 +10,7 @@ import shutil
 import numpy as np
 import pytest
 from pyquaternion import Quaternion
-from tests.conftest import DEMO_FRAMES as NUM_FRAMES
-from tests.conftest import load_tool
+from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES, load_tool
 
 # VAD's nuScenes camera order, stated here independently of the package.
 VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
@@ -67,36 +66,54 @@ def _pose(translation, rotation) -> np.ndarray:
     return mat
 
 
+def _split_frames(meta: dict, split: str) -> list:
+    return [f for f in meta['frames'] if f['split'] == split]
+
+
 def test_writes_vad_files(converted, meta, demo):
     train, val = converted
-    assert train['metadata'] == dict(
-        version='v1.0-mini', can_bus=True, split='all')
-    assert len(train['infos']) == len(
-        val['infos']) == NUM_FRAMES  # one scene in both files
-    infos = train['infos']
-    for k, (info, frame) in enumerate(zip(infos, meta['frames'])):
-        assert set(VAD_KEYS) <= set(info)
-        assert tuple(info['cams']) == VAD_CAMERAS
-        assert all(set(CAM_KEYS) <= set(cam) for cam in info['cams'].values())
-        assert info['token'] == frame['sample_token']
-        assert info['frame_idx'] == k
-        assert info['scene_token'] == meta['scene_token']
-        assert info['timestamp'] == frame['timestamp'] and isinstance(
-            info['timestamp'], int)
-        assert info['prev'] == (infos[k - 1]['token'] if k else '')
-        assert info['next'] == (
-            infos[k + 1]['token'] if k + 1 < NUM_FRAMES else '')
-        assert info['lidar_path'] == osp.join(demo, frame['lidar_path'])
-        assert osp.isfile(info['lidar_path'])
-        for cam in VAD_CAMERAS:
-            assert info['cams'][cam]['data_path'] == osp.join(
-                demo, frame['cams'][cam]['filename'])
-        assert info['can_bus'].shape == (
-            18, ) and info['gt_ego_lcf_feat'].shape == (9, )
-        # Sweeps follow the LIDAR_TOP sample_data chain back (keyframes only in
-        # the demo).
-        assert [s['timestamp'] for s in info['sweeps']
-                ] == [i['timestamp'] for i in infos[:k]][::-1]
+    # The demo's scenes carry v1.0-mini's official names: split by scene.
+    assert train['metadata'] == val['metadata'] == dict(
+        version='v1.0-mini', can_bus=True, split='official')
+    assert len(train['infos']) == sum(DEMO_TRAIN_FRAMES)
+    assert len(val['infos']) == sum(DEMO_VAL_FRAMES)
+    for split, infos in (('train', train['infos']), ('val', val['infos'])):
+        frames = _split_frames(meta, split)
+        assert len(infos) == len(frames)
+        for n, (info, frame) in enumerate(zip(infos, frames)):
+            k = frame['frame_idx']
+            scene = meta['scenes'][frame['scene_index']]
+            assert set(VAD_KEYS) <= set(info)
+            assert tuple(info['cams']) == VAD_CAMERAS
+            assert all(
+                set(CAM_KEYS) <= set(cam) for cam in info['cams'].values())
+            assert info['token'] == frame['sample_token']
+            assert info['frame_idx'] == k
+            assert info['scene_token'] == scene['token']
+            assert info['timestamp'] == frame['timestamp'] and isinstance(
+                info['timestamp'], int)
+            assert info['prev'] == (infos[n - 1]['token'] if k else '')
+            assert info['next'] == (
+                infos[n + 1]['token'] if k + 1 < scene['num_frames'] else '')
+            assert info['lidar_path'] == osp.join(demo, frame['lidar_path'])
+            assert osp.isfile(info['lidar_path'])
+            for cam in VAD_CAMERAS:
+                assert info['cams'][cam]['data_path'] == osp.join(
+                    demo, frame['cams'][cam]['filename'])
+            assert info['can_bus'].shape == (
+                18, ) and info['gt_ego_lcf_feat'].shape == (9, )
+            # Sweeps follow the LIDAR_TOP sample_data chain back within the
+            # scene (keyframes only in the demo).
+            assert [s['timestamp'] for s in info['sweeps']
+                    ] == [i['timestamp'] for i in infos[n - k:n]][::-1]
+
+
+def test_split_all_puts_every_scene_in_both_files(demo, meta, tmp_path):
+    train, val = _convert(demo, str(tmp_path), '--split', 'all')
+    assert train['metadata']['split'] == val['metadata']['split'] == 'all'
+    want = [f['sample_token'] for f in meta['frames']]
+    assert [i['token'] for i in train['infos']] == want
+    assert [i['token'] for i in val['infos']] == want
 
 
 def test_poses_and_calibrations_match_the_generator(infos, meta):
@@ -150,9 +167,9 @@ def test_poses_and_calibrations_match_the_generator(infos, meta):
 
 def test_speeds_from_the_can_bus(infos, meta):
     motion = meta['ego_motion']
-    steer = -motion['steer_ratio'] * np.arctan(
-        motion['wheelbase'] * motion['curvature'])
-    for info, frame in zip(infos, meta['frames']):
+    for info, frame in zip(infos, _split_frames(meta, 'train')):
+        steer = -motion['steer_ratio'] * np.arctan(
+            motion['wheelbase'] * frame['curvature'])
         v, can, feat = frame['speed'], info['can_bus'], info['gt_ego_lcf_feat']
         assert info['speed_source'] == 'can_bus'
         assert feat[7] == pytest.approx(v, abs=1e-5)
@@ -162,7 +179,7 @@ def test_speeds_from_the_can_bus(infos, meta):
         np.testing.assert_allclose(
             can[3:7], frame['ego2global_rotation'], atol=1e-9)
         np.testing.assert_allclose(
-            can[7:9], [frame['accel'], v * v * motion['curvature']])
+            can[7:9], [frame['accel'], v * v * frame['curvature']])
         assert can[12] == pytest.approx(
             frame['yaw_rate']) and can[16:].tolist() == [0, 0]
         np.testing.assert_allclose(feat[2:4], can[7:9], rtol=1e-6)
@@ -180,12 +197,13 @@ def test_fallback_without_can_bus(demo, meta, tmp_path, capsys):
     assert train['metadata']['can_bus'] is False
     half_step = meta['ego_motion'][
         'accel'] * 0.25  # one-sided difference error at scene ends
-    for k, (info, frame) in enumerate(zip(train['infos'], meta['frames'])):
+    for info, frame in zip(train['infos'], _split_frames(meta, 'train')):
         assert info['speed_source'] == 'ego_pose'
         np.testing.assert_array_equal(info['can_bus'],
                                       np.zeros(18))  # VAD writes zeros too
         feat = info['gt_ego_lcf_feat']
-        interior = 0 < k < NUM_FRAMES - 1
+        num = meta['scenes'][frame['scene_index']]['num_frames']
+        interior = 0 < frame['frame_idx'] < num - 1
         assert feat[7] == pytest.approx(
             frame['speed'], abs=1e-3 if interior else half_step + 1e-3)
         assert feat[8] == 0 and feat[2:4].tolist() == [0, 0]
@@ -204,8 +222,12 @@ def test_boxes_in_the_lidar_frame(infos, meta):
     detection = {
         'car', 'truck', 'bus', 'pedestrian', 'traffic_cone', 'barrier'
     }
-    lead = next(i for i in meta['instances'] if i['speed_along_road'] == 7.5)
+    # The lead car of scene 0 (the original layout).
+    lead = next(i for i in meta['instances']
+                if i['scene_index'] == 0 and i['speed_along_road'] == 7.5)
+    # Training frames come first in meta['frames'] (k is their index there).
     for k, (info, frame) in enumerate(zip(infos, meta['frames'])):
+        assert frame['split'] == 'train'
         anns = {
             a['token']: a
             for inst in meta['instances'] for a in inst['annotations']
@@ -216,6 +238,8 @@ def test_boxes_in_the_lidar_frame(infos, meta):
         assert set(info['gt_names']) <= detection
         assert sorted(info['num_lidar_pts']) == sorted(a['num_lidar_pts']
                                                        for a in anns.values())
+        if frame['scene_index'] != 0:
+            continue
         global2lidar = np.linalg.inv(np.array(frame['ego2global']) @ lidar2ego)
         lead_ann = next(a for a in lead['annotations'] if a['frame'] == k)
         centre = global2lidar[:3, :3] @ lead_ann[
@@ -267,9 +291,25 @@ def test_missing_lidar_file_names_file_and_sample(demo, meta, tmp_path):
 
 
 def test_official_split_without_official_scenes(demo, tmp_path):
+    """Scenes named outside the official split: --split official refuses,
+    auto falls back to 'all' (every scene in both files)."""
+    root = tmp_path / 'root'
+    _mirror(demo, str(root), skip='v1.0-mini/scene.json')
+    with open(osp.join(demo, 'v1.0-mini', 'scene.json')) as f:
+        scenes = json.load(f)
+    for k, scene in enumerate(scenes):
+        scene['name'] = f'scene-{9000 + k}'
+    with open(root / 'v1.0-mini' / 'scene.json', 'w') as f:
+        json.dump(scenes, f)
+    out = tmp_path / 'out'
+    out.mkdir()
     with pytest.raises(ValueError, match='--split all'):
-        _convert(demo, str(tmp_path), '--split', 'official')
-    assert not os.listdir(tmp_path)
+        _convert(str(root), str(out), '--split', 'official', '--no-can-bus')
+    assert not os.listdir(out)
+    train, val = _convert(str(root), str(out), '--no-can-bus')
+    assert train['metadata']['split'] == 'all'
+    assert [i['token'] for i in train['infos']
+            ] == [i['token'] for i in val['infos']]
 
 
 def test_demo_map_is_required(demo, tmp_path):

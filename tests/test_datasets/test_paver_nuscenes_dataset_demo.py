@@ -1,8 +1,10 @@
-"""PaverNuScenesDataset on the converted demo scene against its known truth."""
+"""PaverNuScenesDataset on the converted demo scenes against their known
+truth."""
 import os.path as osp
 
 import numpy as np
 import pytest
+from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES
 
 from projects.paver.datasets import VAD_CAMERA_ORDER, PaverNuScenesDataset
 
@@ -11,9 +13,18 @@ def test_poses_calibrations_and_can_speeds(demo_scene):
     meta = demo_scene['meta']
     dataset = PaverNuScenesDataset(
         ann_file=demo_scene['infos'], data_root=demo_scene['root'])
-    assert len(dataset) == meta['num_frames'] == 3
+    val = PaverNuScenesDataset(
+        ann_file=demo_scene['infos_val'], data_root=demo_scene['root'])
+    # The training scenes' keyframes (3 + 2, tests/conftest.py), then the
+    # validation scenes' (2 + 2): the two files split the demo by scene.
+    train_frames = [f for f in meta['frames'] if f['split'] == 'train']
+    assert len(dataset) == len(train_frames) == sum(DEMO_TRAIN_FRAMES) == 5
+    assert len(val) == sum(DEMO_VAL_FRAMES) == 4
+    assert [val.get_data_info(i)['token'] for i in range(len(val))] == [
+        f['sample_token'] for f in meta['frames'] if f['split'] == 'val'
+    ]
     lidar2ego = np.array(meta['calibration']['LIDAR_TOP']['sensor2ego'])
-    for idx, frame in enumerate(meta['frames']):
+    for idx, frame in enumerate(train_frames):
         sample = dataset.get_data_info(idx)
         assert sample['token'] == frame['sample_token']
         assert sample['speed_source'] == 'can_bus'
@@ -38,10 +49,14 @@ def test_pose_speeds_without_can_bus(demo_scene):
         ann_file=demo_scene['infos_no_can'], data_root=demo_scene['root'])
     # One-sided differences at the ends of the scene are off by a * dt / 2.
     end_error = meta['ego_motion']['accel'] * 0.25
-    for idx, frame in enumerate(meta['frames']):
+    train_frames = [f for f in meta['frames'] if f['split'] == 'train']
+    assert len(dataset) == len(train_frames)
+    for idx, frame in enumerate(train_frames):
         sample = dataset.get_data_info(idx)
+        assert sample['token'] == frame['sample_token']
         assert sample['speed_source'] == 'ego_pose'
-        interior = 0 < idx < len(meta['frames']) - 1
+        num = meta['scenes'][frame['scene_index']]['num_frames']
+        interior = 0 < frame['frame_idx'] < num - 1
         assert sample['ego_speed'] == pytest.approx(
             frame['speed'], abs=1e-3 if interior else end_error + 1e-3)
         np.testing.assert_array_equal(sample['can_bus'][7:16], 0.0)

@@ -1,5 +1,5 @@
-"""The synthetic demo scene in nuScenes layout (projects.paver.demo) and its
-command line, tools/create_demo_data.py."""
+"""The synthetic demo scenes in nuScenes layout (projects.paver.demo) and
+their command line, tools/create_demo_data.py."""
 import glob
 import hashlib
 import json
@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 from pyquaternion import Quaternion
-from tests.conftest import DEMO_FRAMES as NUM_FRAMES
-from tests.conftest import load_tool
+from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES, load_tool
 
-from projects.paver.demo.scene_layout import build_world
+from projects.paver.demo.scene_layout import (DEMO_LAYOUT, SceneLayout,
+                                              build_world, generate_layout)
 
 # VAD's nuScenes camera order, stated here independently of the package.
 VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
@@ -59,20 +59,42 @@ def _cam2global(nusc, sd_token: str) -> np.ndarray:
         cs['translation'], cs['rotation'])
 
 
+def _scene_frames(meta: dict, index: int) -> list:
+    return [f for f in meta['frames'] if f['scene_index'] == index]
+
+
 def test_devkit_loads_tables(nusc, meta, demo):
-    assert [s['name'] for s in nusc.scene] == ['scene-9000']
-    scene = nusc.scene[0]
-    assert scene['nbr_samples'] == NUM_FRAMES
-    token, chain = scene['first_sample_token'], []
-    while token:
-        sample = nusc.get('sample', token)
-        assert set(sample['data']) == {'LIDAR_TOP', *VAD_CAMERAS}
-        chain.append(sample)
-        token = sample['next']
-    assert [s['token']
-            for s in chain] == [f['sample_token'] for f in meta['frames']]
-    assert chain[-1]['token'] == scene['last_sample_token']
-    assert np.all(np.diff([s['timestamp'] for s in chain]) == 500000)
+    from nuscenes.utils import splits
+
+    # Training scenes first, each named after nuscenes-devkit's official
+    # v1.0-mini split (the converter splits by these names).
+    names = [s['name'] for s in nusc.scene]
+    assert names == ['scene-0061', 'scene-0553', 'scene-0103', 'scene-0916']
+    assert set(names[:2]) <= set(splits.mini_train)
+    assert set(names[2:]) <= set(splits.mini_val)
+    assert [s['num_frames'] for s in meta['scenes']
+            ] == [*DEMO_TRAIN_FRAMES, *DEMO_VAL_FRAMES]
+    assert meta['num_frames'] == len(meta['frames']) == sum(
+        DEMO_TRAIN_FRAMES + DEMO_VAL_FRAMES)
+    assert len({s['log_token'] for s in nusc.scene}) == len(nusc.scene)
+    for index, scene in enumerate(nusc.scene):
+        assert scene['token'] == meta['scenes'][index]['token']
+        frames = _scene_frames(meta, index)
+        assert scene['nbr_samples'] == len(frames)
+        token, chain = scene['first_sample_token'], []
+        while token:
+            sample = nusc.get('sample', token)
+            assert sample['scene_token'] == scene['token']
+            assert set(sample['data']) == {'LIDAR_TOP', *VAD_CAMERAS}
+            chain.append(sample)
+            token = sample['next']
+        assert [s['token'] for s in chain] == [f['sample_token'] for f in frames]
+        assert [f['frame_idx'] for f in frames] == list(range(len(frames)))
+        assert chain[-1]['token'] == scene['last_sample_token']
+        assert np.all(np.diff([s['timestamp'] for s in chain]) == 500000)
+    # Every scene starts a minute after the previous one.
+    starts = [_scene_frames(meta, i)[0]['timestamp'] for i in range(4)]
+    assert np.all(np.diff(starts) == 60000000)
     for sd in nusc.sample_data:
         assert osp.isfile(osp.join(demo, sd['filename'])), sd['filename']
         if sd['channel'].startswith('CAM'):
@@ -92,16 +114,68 @@ def test_devkit_loads_tables(nusc, meta, demo):
             token = nusc.get('sample_annotation', token)['next']
         assert (count, last) == (inst['nbr_annotations'],
                                  inst['last_annotation_token'])
-    # The map mask the devkit attaches puts the ego on the drivable area.
-    mask = nusc.get('map', nusc.log[0]['map_token'])['mask']
-    xy = np.array([f['ego2global_translation'][:2] for f in meta['frames']])
-    assert mask.is_on_mask(xy[:, 0], xy[:, 1]).all()
-    assert not mask.is_on_mask(xy[:, 0] + 40.0, xy[:, 1] + 40.0).any()
+    # The map mask the devkit attaches to each scene's log puts its ego on
+    # the drivable area.
+    for index, scene in enumerate(nusc.scene):
+        log = nusc.get('log', scene['log_token'])
+        mask = nusc.get('map', log['map_token'])['mask']
+        xy = np.array([
+            f['ego2global_translation'][:2]
+            for f in _scene_frames(meta, index)
+        ])
+        assert mask.is_on_mask(xy[:, 0], xy[:, 1]).all()
+        assert not mask.is_on_mask(xy[:, 0] + 40.0, xy[:, 1] + 40.0).any()
+
+
+def test_scenes_have_different_layouts(meta):
+    """Each scene its own road, ground and traffic; both turns appear in
+    training and in validation."""
+    scenes = meta['scenes']
+    assert len({s['curvature'] for s in scenes}) == len(scenes)
+    assert len({json.dumps(s['ground']) for s in scenes}) == len(scenes)
+    assert len({json.dumps(s['scene_to_global']) for s in scenes}) == len(
+        scenes)
+    for split in ('train', 'val'):
+        turns = {
+            np.sign(s['curvature'])
+            for s in scenes if s['split'] == split
+        }
+        assert turns == {-1.0, 1.0}, split
+    # Scene 0 is the original demo scene.
+    assert scenes[0]['curvature'] == DEMO_LAYOUT.curvature
+    placements = [
+        sorted(
+            round(a['translation'][0], 3)
+            for inst in meta['instances'] if inst['scene_index'] == s['index']
+            for a in inst['annotations'][:1]) for s in scenes
+    ]
+    assert all(len(p) > 0 for p in placements)
+    assert len({tuple(p) for p in placements}) == len(scenes)
+
+
+def test_generate_layout_is_seeded_and_checked():
+    a = generate_layout(np.random.default_rng(5))
+    assert a == generate_layout(np.random.default_rng(5))
+    assert a != generate_layout(np.random.default_rng(6))
+    assert generate_layout(np.random.default_rng(5), turn=-1.0).curvature < 0
+    for seed in range(50):
+        layout = generate_layout(np.random.default_rng(seed))
+        assert 0.002 <= abs(layout.curvature) <= 0.01
+        normal, offset = layout.ground_planes()
+        # Convex ground: slopes increase plane after plane.
+        assert np.all(np.diff(-normal[:, 0]) > 0)
+    with pytest.raises(ValueError, match='curvature'):
+        SceneLayout(curvature=0.0)
+    with pytest.raises(ValueError, match='convex'):
+        SceneLayout(ground_kinks=((4.0, 0.02), (8.0, 0.01)))
+    with pytest.raises(ValueError, match='turn'):
+        generate_layout(np.random.default_rng(0), turn=0.5)
 
 
 def test_ego_poses_and_speeds(nusc, meta):
     motion = meta['ego_motion']
-    for k, frame in enumerate(meta['frames']):
+    for frame in meta['frames']:
+        k = frame['frame_idx']
         sample = nusc.get('sample', frame['sample_token'])
         ep = nusc.get(
             'ego_pose',
@@ -113,35 +187,45 @@ def test_ego_poses_and_speeds(nusc, meta):
                                    frame['ego2global_rotation'])
         assert frame['speed'] == pytest.approx(motion['speed0'] +
                                                motion['accel'] * 0.5 * k)
+        assert frame['yaw_rate'] == pytest.approx(
+            frame['speed'] * meta['scenes'][frame['scene_index']]['curvature'])
     # Travelled distance between keyframes = mean speed x 0.5 s (constant
     # acceleration).
-    xy = np.array([f['ego2global_translation'][:2] for f in meta['frames']])
-    speeds = np.array([f['speed'] for f in meta['frames']])
-    np.testing.assert_allclose(
-        np.linalg.norm(np.diff(xy, axis=0), axis=1) / 0.5,
-        (speeds[1:] + speeds[:-1]) / 2,
-        rtol=1e-4)
+    for index in range(len(meta['scenes'])):
+        frames = _scene_frames(meta, index)
+        xy = np.array([f['ego2global_translation'][:2] for f in frames])
+        speeds = np.array([f['speed'] for f in frames])
+        np.testing.assert_allclose(
+            np.linalg.norm(np.diff(xy, axis=0), axis=1) / 0.5,
+            (speeds[1:] + speeds[:-1]) / 2,
+            rtol=1e-4)
 
 
 def test_can_bus_expansion(demo, meta):
     from nuscenes.can_bus.can_bus_api import NuScenesCanBus
     can = NuScenesCanBus(dataroot=demo)
-    pose = can.get_messages('scene-9000', 'pose')
-    by_time = {m['utime']: m for m in pose}
-    for frame in meta['frames']:
-        msg = by_time[frame['timestamp']]
-        np.testing.assert_allclose(
-            msg['vel'], [frame['speed'], 0, 0], atol=1e-9)
-        np.testing.assert_allclose(
-            msg['pos'], frame['ego2global_translation'], atol=1e-9)
-    motion, t0 = meta['ego_motion'], meta['frames'][0]['timestamp']
-    monitor = can.get_messages('scene-9000', 'vehicle_monitor')
-    for msg in monitor:
-        t = (msg['utime'] - t0) * 1e-6
-        speed = min(motion['speed0'] + motion['accel'] * t, motion['speed1'])
-        assert msg['vehicle_speed'] / 3.6 == pytest.approx(
-            speed, abs=0.01)  # km/h
-    assert len(can.get_messages('scene-9000', 'route')) > 100
+    motion = meta['ego_motion']
+    for scene in meta['scenes']:
+        name, frames = scene['name'], _scene_frames(meta, scene['index'])
+        pose = can.get_messages(name, 'pose')
+        by_time = {m['utime']: m for m in pose}
+        for frame in frames:
+            msg = by_time[frame['timestamp']]
+            np.testing.assert_allclose(
+                msg['vel'], [frame['speed'], 0, 0], atol=1e-9)
+            np.testing.assert_allclose(
+                msg['pos'], frame['ego2global_translation'], atol=1e-9)
+            np.testing.assert_allclose(
+                msg['rotation_rate'], [0, 0, frame['yaw_rate']], atol=1e-12)
+        t0 = frames[0]['timestamp']
+        monitor = can.get_messages(name, 'vehicle_monitor')
+        for msg in monitor:
+            t = (msg['utime'] - t0) * 1e-6
+            speed = min(motion['speed0'] + motion['accel'] * t,
+                        motion['speed1'])
+            assert msg['vehicle_speed'] / 3.6 == pytest.approx(
+                speed, abs=0.01)  # km/h
+        assert len(can.get_messages(name, 'route')) > 100
 
 
 def test_lidar_sweeps(demo, meta):
@@ -158,21 +242,30 @@ def test_lidar_sweeps(demo, meta):
         assert np.abs(pts[:, :2]).max() < 71.0
 
 
-def test_lidar_ground_follows_the_documented_slope(demo, meta):
-    """Road points lie on the meta's ground planes, and the road ahead is
-    higher."""
-    frame = meta['frames'][0]
+def _road_on_ground(demo: str, meta: dict, frame: dict) -> tuple:
+    """Road points ahead of a frame's sweep and which lie on its scene's
+    ground planes."""
+    scene = meta['scenes'][frame['scene_index']]
     pts = _sweep(demo, frame)
     lidar2ego = np.array(meta['calibration']['LIDAR_TOP']['sensor2ego'])
-    to_scene = np.linalg.inv(meta['scene_to_global']) @ np.array(
+    to_scene = np.linalg.inv(scene['scene_to_global']) @ np.array(
         frame['ego2global']) @ lidar2ego
     road = (np.abs(pts[:, 0]) < 5) & (pts[:, 1] > 3) & (pts[:, 1] < 25)
     xyz = pts[road, :3] @ to_scene[:3, :3].T + to_scene[:3, 3]
-    planes = np.array(meta['ground']['planes'])
+    planes = np.array(scene['ground']['planes'])
     height = np.max(planes[:, 0] * xyz[:, :1] + planes[:, 1], axis=1)
-    on_ground = np.abs(xyz[:, 2] - height) < 0.05
-    assert on_ground.mean() > 0.6
-    ground = pts[road][on_ground]
+    return pts[road], np.abs(xyz[:, 2] - height) < 0.05
+
+
+def test_lidar_ground_follows_the_documented_slope(demo, meta):
+    """Road points lie on the meta's ground planes of their scene, and in
+    scene 0 the road ahead is higher."""
+    for scene in meta['scenes']:
+        _, on_ground = _road_on_ground(
+            demo, meta, _scene_frames(meta, scene['index'])[0])
+        assert on_ground.mean() > 0.6, scene['name']
+    road, on_ground = _road_on_ground(demo, meta, meta['frames'][0])
+    ground = road[on_ground]
     near = np.median(ground[(ground[:, 1] < 6), 2])
     ahead = np.median(ground[(ground[:, 1] > 12) & (ground[:, 1] < 19), 2])
     # The sensor sits 1.84 m up; nuScenes' lidar2ego tilts it by 1.4 deg,
@@ -194,14 +287,22 @@ def test_rays_hit_the_annotated_boxes(nusc, demo, meta):
             assert inside >= 0.9 * ann['num_lidar_pts'], (box.name, inside,
                                                           ann['num_lidar_pts'])
             counted.append(ann['num_lidar_pts'])
-        assert sum(counted) > 500 and sum(c > 0 for c in counted) >= 8
+        # Scene 0 (the original layout) passes at least 8 boxes the LiDAR
+        # sees; the drawn layouts hold 1 to 3 oncoming vehicles, 2 to 6
+        # parked ones and a lead car.
+        if frame['scene_index'] == 0:
+            assert sum(counted) > 500 and sum(c > 0 for c in counted) >= 8
+        else:
+            assert sum(counted) > 100 and sum(c > 0 for c in counted) >= 3
 
 
 def test_images_and_depth_maps(demo, meta):
     depth_meta = meta['depth_maps']
     assert (depth_meta['dtype'], depth_meta['unit'],
             depth_meta['invalid']) == ('uint16', 'mm', 0)
-    for cam, info in meta['frames'][0]['cams'].items():
+    firsts = [_scene_frames(meta, s['index'])[0] for s in meta['scenes']]
+    for frame, cam in ((f, c) for f in firsts for c in f['cams']):
+        info = frame['cams'][cam]
         img = cv2.imread(osp.join(demo, info['filename']))
         depth = cv2.imread(
             osp.join(demo, info['depth_filename']), cv2.IMREAD_UNCHANGED)
@@ -213,8 +314,11 @@ def test_images_and_depth_maps(demo, meta):
         if cam in ('CAM_FRONT',
                    'CAM_BACK'):  # sky down the road (no surface: depth 0)
             assert (depth[:450] == 0).mean() > 0.05
-        assert 2000 < depth[
-            -1, 800] < 8000, cam  # the road a few metres from the car
+        if frame['scene_index'] == 0:
+            assert 2000 < depth[
+                -1, 800] < 8000, cam  # the road a few metres from the car
+        else:  # the road, or a car parked beside the ego
+            assert 1000 < depth[-1, 800] < 8000, cam
     front = cv2.imread(
         osp.join(demo, meta['frames'][0]['cams']['CAM_FRONT']['filename']))
     sky, road = front[:20, 750:850].mean((0, 1)), front[-20:, 750:850].mean(
@@ -225,9 +329,10 @@ def test_images_and_depth_maps(demo, meta):
 
 
 def _lead_car(meta: dict) -> dict:
-    return next(
-        i for i in meta['instances']
-        if i['category'] == 'vehicle.car' and i['speed_along_road'] == 7.5)
+    """The lead car of scene 0 (the original layout)."""
+    return next(i for i in meta['instances']
+                if i['scene_index'] == 0 and i['category'] == 'vehicle.car'
+                and i['speed_along_road'] == 7.5)
 
 
 def test_box_centre_projects_where_expected(nusc, demo, meta):
@@ -268,8 +373,10 @@ def test_box_centre_projects_where_expected(nusc, demo, meta):
         assert ann['token'] in {b.token for b in boxes}
 
 
-def test_depth_maps_agree_with_lidar(nusc, demo, meta):
-    frame = meta['frames'][1]
+@pytest.mark.parametrize('scene_index', [0, 1, 2, 3])
+def test_depth_maps_agree_with_lidar(nusc, demo, meta, scene_index):
+    """The cameras and the LiDAR see one geometry (the scene's layout)."""
+    frame = _scene_frames(meta, scene_index)[1]
     pts = _sweep(demo, frame)
     pts = pts[np.linalg.norm(pts[:, :3], axis=1) > 2.5]
     sample = nusc.get('sample', frame['sample_token'])
@@ -308,7 +415,10 @@ def test_deterministic_and_replaces_a_previous_demo(tmp_path, demo):
     shutil.copytree(demo, out)
     stale = osp.join(out, 'samples', 'LIDAR_TOP', 'stale.pcd.bin')
     open(stale, 'wb').close()
-    demo_tool.main(['--out', out, '--num-frames', str(NUM_FRAMES), '--quiet'])
+    demo_tool.main([
+        '--out', out, '--train-frames', *map(str, DEMO_TRAIN_FRAMES),
+        '--val-frames', *map(str, DEMO_VAL_FRAMES), '--quiet'
+    ])
     assert not osp.exists(stale)
     assert _digest(out) == _digest(demo)
 
@@ -326,7 +436,12 @@ def test_refuses_a_foreign_folder_and_bad_arguments(tmp_path):
     with pytest.raises(FileExistsError, match=str(tmp_path)):
         demo_tool.main(['--out', str(tmp_path), '--quiet'])
     assert os.listdir(tmp_path) == ['notes.txt']
-    with pytest.raises(ValueError, match='--num-frames'):
+    with pytest.raises(ValueError, match=r'train_frames.*\[2, 40\]'):
         demo_tool.main(
             ['--out',
-             str(tmp_path / 'new'), '--num-frames', '1', '--quiet'])
+             str(tmp_path / 'new'), '--train-frames', '4', '1', '--quiet'])
+    with pytest.raises(ValueError, match='val_frames: between 1 and 2'):
+        demo_tool.main([
+            '--out',
+            str(tmp_path / 'new'), '--val-frames', '3', '3', '3', '--quiet'
+        ])
