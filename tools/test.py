@@ -13,8 +13,9 @@ from mmengine.config import DictAction
 from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
-# Python puts the script's folder (tools/) first on the import path.
-from train import load_cfg
+from projects.paver.engine.runner_setup import load_cfg
+from projects.paver.transfer.strict_load import (CheckpointMismatchError,
+                                                 check_checkpoint_fits)
 
 
 def parse_args() -> argparse.Namespace:
@@ -42,6 +43,12 @@ def main() -> None:
     cfg.load_from = args.checkpoint
     runner = (Runner.from_cfg(cfg) if 'runner_type' not in cfg else
               RUNNERS.build(cfg))
+    # The Runner loads load_from non-strictly: check first that the file is
+    # exactly this model, so no tensor is evaluated at its random init.
+    try:
+        check_checkpoint_fits(runner.model, args.checkpoint, args.config)
+    except CheckpointMismatchError as err:
+        raise SystemExit(f'tools/test.py: {err}') from None
     runner.test()
 
 

@@ -13,7 +13,6 @@ import os.path as osp
 from typing import Optional
 
 import torch
-import torch.distributed as dist
 from mmengine.config import Config, DictAction
 from mmengine.logging import print_log
 from mmengine.registry import RUNNERS
@@ -21,7 +20,7 @@ from mmengine.runner import Runner
 
 from projects.paver.engine.backbone_weights import \
     torchvision_weights_problem
-from projects.paver.transfer import allow_runner_checkpoints
+from projects.paver.engine.runner_setup import load_cfg
 
 
 def parse_args() -> argparse.Namespace:
@@ -49,46 +48,6 @@ def parse_args() -> argparse.Namespace:
     args = parser.parse_args()
     os.environ.setdefault('LOCAL_RANK', str(args.local_rank))
     return args
-
-
-def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
-             launcher: str) -> Config:
-    """Config with the options shared by train.py and test.py applied."""
-    if not osp.isfile(config):
-        raise FileNotFoundError(f'config not found: {config}')
-    cfg = Config.fromfile(config)
-    cfg.launcher = launcher
-    if cfg_options:
-        cfg.merge_from_dict(cfg_options)
-    cfg.work_dir = work_dir or cfg.get('work_dir') or osp.join(
-        'work_dirs', osp.splitext(osp.basename(config))[0])
-    # Resume, load_from and testing read full Runner checkpoints, which
-    # torch >= 2.6's default weights_only load refuses (see the module).
-    allow_runner_checkpoints()
-    if not torch.cuda.is_available():
-        # NCCL needs GPUs; gloo lets the same launch run on CPU processes.
-        cfg.setdefault('env_cfg', {}).setdefault('dist_cfg', {})['backend'] = 'gloo'
-        if launcher == 'pytorch':
-            _start_cpu_process_group(cfg)
-    return cfg
-
-
-def _start_cpu_process_group(cfg: Config) -> None:
-    """Distributed runs on CPU-only machines.
-
-    mmengine's pytorch launcher calls ``torch.cuda.set_device`` and wraps the
-    model in DDP with ``device_ids=[LOCAL_RANK]``; both fail without CUDA. So
-    the gloo group is started here (the Runner then skips its own start) and
-    DDP gets no device ids.
-    """
-    if not dist.is_initialized():
-        dist.init_process_group(backend='gloo')
-    wrapper = cfg.get('model_wrapper_cfg') or dict(
-        type='MMDistributedDataParallel',
-        broadcast_buffers=False,
-        find_unused_parameters=cfg.get('find_unused_parameters', False))
-    wrapper['device_ids'] = None
-    cfg.model_wrapper_cfg = wrapper
 
 
 def build_cfg(args: argparse.Namespace) -> Config:

@@ -61,6 +61,18 @@ def test_train_then_test(demo_scene, tmp_path):
                 str(tmp_path / 'test'), *_options(demo_scene, 2)], PROJECT_ROOT)
     risk_bce = float(re.search(r'paver/risk_bce: ([0-9.]+)', out).group(1))
     assert 0 < risk_bce < 10
+    # An encoder-only export does not "evaluate" with a random head.
+    export = str(tmp_path / 'encoder.pth')
+    _run([sys.executable, 'tools/export_encoder.py', ckpt, '--out', export,
+          '--target', 'vad-tiny'], PROJECT_ROOT)
+    proc = subprocess.run(
+        [sys.executable, 'tools/test.py', CONFIG, export, '--work-dir',
+         str(tmp_path / 'test2'), *_options(demo_scene, 2)],
+        cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=900,
+        env={**os.environ, 'PYTHONPATH': PROJECT_ROOT})
+    assert proc.returncode != 0
+    assert 'encoder export' in proc.stderr and 'paver_head.' in proc.stderr
+    assert 'paver/risk_bce' not in proc.stdout + proc.stderr
 
 
 def test_missing_config_and_checkpoint_are_named(tmp_path):
@@ -141,3 +153,55 @@ def test_resume_after_kill_continues_the_schedule(demo_scene, tmp_path):
     for it in (3, 4):
         assert resumed[it] == pytest.approx(reference[it], rel=1e-4)
     assert (work / 'epoch_2.pth').is_file()
+
+
+def test_mid_epoch_resume_sees_the_same_batches_and_targets(
+        demo_scene, tmp_path):
+    """Checkpoints by iteration, kill -9 after one, --resume: the resumed
+    run continues the epoch with exactly the batches and training-mode
+    targets (perturbed actions) the uninterrupted run had, and stops where
+    it stops."""
+    cfg = tmp_path / 'record.py'
+    cfg.write_text(
+        f"_base_ = [{CONFIG!r}]\n"
+        "custom_imports = dict(imports=_base_.custom_imports['imports'] + "
+        "['tests.test_tools._batch_recorder'], allow_failed_imports=False)\n"
+        "custom_hooks = [dict(type='PaverBatchRecorderHook')]\n"
+        "default_hooks = dict(checkpoint=dict(by_epoch=False, interval=1))\n")
+    opts = _options(demo_scene, 3)[:-1]  # keep the recorder hook
+    cmd = [sys.executable, 'tools/train.py', str(cfg)]
+    _run(cmd + ['--work-dir', str(tmp_path / 'ref'), *opts], PROJECT_ROOT)
+    reference = _records(tmp_path / 'ref')
+    assert [r['iter'] for r in reference] == [1, 2, 3]
+    assert len({r['action_centers'] for r in reference}) == 3
+
+    work = tmp_path / 'killed'
+    proc = subprocess.Popen(cmd + ['--work-dir', str(work), *opts],
+                            cwd=PROJECT_ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL,
+                            env={**os.environ, 'PYTHONPATH': PROJECT_ROOT})
+    try:
+        deadline = time.time() + 600
+        while not (work / 'last_checkpoint').is_file() and proc.poll() is None:
+            assert time.time() < deadline, 'no checkpoint within 10 minutes'
+            time.sleep(0.2)
+    finally:
+        proc.kill()  # SIGKILL
+        proc.wait()
+    last = (work / 'last_checkpoint').read_text().strip()
+    done = int(re.search(r'iter_(\d+)\.pth', last).group(1))
+    assert done < 3, 'killed too late to test a mid-epoch resume'
+    (work / 'batches.jsonl').unlink()
+    out = _run(cmd + ['--work-dir', str(work), '--resume', *opts],
+               PROJECT_ROOT)
+    assert f'resumed epoch: 0, iter: {done}' in out
+    resumed = _records(work)
+    assert resumed == reference[done:]
+    assert (work / 'iter_3.pth').is_file()
+    assert not (work / 'iter_4.pth').exists()
+
+
+def _records(work) -> list:
+    import json
+    with open(osp.join(str(work), 'batches.jsonl')) as f:
+        return [json.loads(line) for line in f]

@@ -176,3 +176,19 @@ def test_write_atomic_refuses_a_file_that_reads_back_different(
         write_atomic(
             dict(state_dict=dict(a=torch.ones(1)), meta=dict(x=1)), out)
     assert os.listdir(tmp_path) == []
+
+
+def test_truncated_runner_checkpoint_names_the_file(tmp_path):
+    from mmengine.runner.checkpoint import CheckpointLoader
+
+    from projects.paver.transfer import allow_runner_checkpoints
+    good = tmp_path / 'iter_1.pth'
+    torch.save(dict(state_dict=dict(w=torch.zeros(1000))), str(good))
+    cut = tmp_path / 'iter_2.pth'
+    cut.write_bytes(good.read_bytes()[:2000])  # killed while saving
+    allow_runner_checkpoints()
+    with pytest.raises(RuntimeError) as err:
+        CheckpointLoader.load_checkpoint(str(cut), map_location='cpu')
+    msg = str(err.value)
+    assert str(cut) in msg and '2000 bytes' in msg
+    assert 'truncated' in msg and 'iter_1.pth' in msg

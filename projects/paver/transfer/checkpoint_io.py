@@ -115,11 +115,31 @@ def load_runner_checkpoint(filename: str,
     filename = osp.expanduser(filename)
     if not osp.isfile(filename):
         raise FileNotFoundError(f'checkpoint not found: {filename}')
-    return torch.load(
-        filename,
-        map_location=map_location,
-        weights_only=False,
-        pickle_module=runner_checkpoint_pickle)
+    try:
+        return torch.load(
+            filename,
+            map_location=map_location,
+            weights_only=False,
+            pickle_module=runner_checkpoint_pickle)
+    except (RuntimeError, EOFError) as err:
+        # torch names no file ("failed finding central directory").
+        raise RuntimeError(unreadable_checkpoint_message(filename, err)) \
+            from err
+
+
+def unreadable_checkpoint_message(filename: str, err: BaseException) -> str:
+    """What to tell a user whose checkpoint cannot be read: the file, the
+    reason, and the other checkpoints beside it to resume from instead."""
+    folder = osp.dirname(osp.abspath(filename))
+    others = sorted(
+        f for f in os.listdir(folder)
+        if f.endswith('.pth') and f != osp.basename(filename))
+    hint = (f'; other checkpoints in {folder}: {", ".join(others)}'
+            if others else '')
+    return (f'cannot read checkpoint {filename} ({osp.getsize(filename)} '
+            f'bytes): {type(err).__name__}: {err}. It is truncated or not a '
+            'torch file, e.g. left by a process killed while saving; resume '
+            f'from an earlier checkpoint{hint}')
 
 
 def allow_runner_checkpoints() -> None:

@@ -12,7 +12,7 @@ from projects.paver.structures.paver_targets import TARGET_FIELDS
 
 PAVER_META_KEYS = ('can_bus', 'lidar2ego', 'ego2global', 'ego_speed',
                    'speed_source', 'speed_fallback', 'token', 'scene_token',
-                   'timestamp', 'bev_grid')
+                   'timestamp', 'bev_grid', 'epoch')
 
 
 @TRANSFORMS.register_module()
