@@ -13,7 +13,7 @@ import pytest
 from mmengine.config import Config
 
 from projects.paver.analysis.audit_runner import (report_audit, run_audit,
-                                                  select_steps,
+                                                  seed_steps, select_steps,
                                                   split_dataset_cfg)
 from projects.paver.analysis.frozen_runner import prepare_config
 from projects.paver.analysis.target_audit import (TargetAudit, histogram_edges,
@@ -197,13 +197,20 @@ def test_pipeline_selection():
     cfg = Config.fromfile(CONFIG)
     kept, dropped = select_steps(cfg.train_dataloader.dataset.pipeline)
     assert dropped == [
-        'LoadMultiViewImageFromFiles', 'PaverMultiViewScalePad',
+        'PaverLoadMultiViewImageFromFiles', 'PaverMultiViewScalePad',
         'PaverPack3DInputs'
     ]
     assert [s['type'] for s in kept] == [
-        'LoadPointsFromFile', 'LidarEvidenceTransform', 'ActionSampler',
+        'PaverLoadPointsFromFile', 'LidarEvidenceTransform', 'ActionSampler',
         'PaverActionTargets'
     ]
+    # Only the ActionSampler takes a seed; the config's own steps are kept.
+    seeded, names = seed_steps(kept, 7)
+    assert names == ['ActionSampler']
+    assert [s.get('seed') for s in seeded] == [None, None, 7, None]
+    assert 'seed' not in kept[2]
+    with pytest.raises(KeyError, match='NoSuchStep'):
+        seed_steps([dict(type='NoSuchStep')], 0)
     with pytest.raises(ValueError, match='split'):
         split_dataset_cfg(cfg, 'trainval')
     wrapped = Config(
@@ -249,7 +256,7 @@ def test_audit_of_the_demo_matches_the_packed_targets(demo_audit):
     from mmdet3d.registry import DATASETS
     summary, printed, out, options = demo_audit
     assert 'corridor coverage, % of BEV cells' in printed
-    assert 'LoadMultiViewImageFromFiles' in printed  # named as dropped
+    assert 'PaverLoadMultiViewImageFromFiles' in printed  # named as dropped
     for name in ('target_histograms.png', 'coverage_heatmap.png'):
         img = cv2.imread(osp.join(out, name))
         assert img is not None and len(np.unique(img.reshape(-1, 3),
@@ -280,7 +287,8 @@ def test_audit_of_the_demo_matches_the_packed_targets(demo_audit):
         sources[src] = sources.get(src, 0) + 1
     risk, unknown = np.concatenate(risk), np.concatenate(unknown)
     n = len(dataset)
-    assert summary['num_samples'] == n == 3
+    # The val split of tests/conftest.py's demo: two scenes of 2 keyframes.
+    assert summary['num_samples'] == n == 4
     assert summary['coverage_pct'] == pytest.approx(100 * corridor /
                                                     (n * 100 * 100))
     assert summary['forward_share_pct'] == pytest.approx(100 * fwd / corridor)
@@ -292,7 +300,7 @@ def test_audit_of_the_demo_matches_the_packed_targets(demo_audit):
     assert summary['unknown_hist'][0] == int((unknown == 0).sum())
     assert summary['risk_pos_pct'] == pytest.approx(100 * (risk > 0).mean())
     assert summary['unknown_mean'] == pytest.approx(unknown.mean(), abs=1e-6)
-    assert summary['speed_sources'] == sources == {'can_bus': 3}
+    assert summary['speed_sources'] == sources == {'can_bus': 4}
     # The demo's rollouts: near the paper's 2.66 %, all ahead of the ego.
     assert 1.0 < summary['coverage_pct'] < 5.0 and summary[
         'forward_share_pct'] == 100.0
@@ -316,3 +324,30 @@ def test_audit_of_the_pseudo_lidar_variant(demo_audit, tmp_path_factory):
     for code in ('unknown', 'free', 'occupied'):
         assert abs(pseudo['evidence_pct'][code] -
                    lidar['evidence_pct'][code]) < 3.0, code
+
+
+def test_seed_changes_the_training_action_noise(demo_scene, tmp_path):
+    """--seed is the ActionSampler's seed: in training mode two seeds draw
+    different actions (so different corridors), one seed the same ones."""
+    from tests.conftest import load_tool
+    tool = load_tool('analysis/audit_targets')
+    options = [
+        f'train_dataloader.dataset.data_root={demo_scene["root"]}/',
+        f'train_dataloader.dataset.ann_file={demo_scene["infos"]}'
+    ]
+
+    def audit(seed: str, name: str) -> dict:
+        summary = tool.main([
+            CONFIG, '--split', 'train', '--seed', seed, '--out',
+            str(tmp_path / name), '--cfg-options', *options
+        ])
+        # Timings differ from run to run; everything else must not.
+        return {k: v for k, v in summary.items() if '_ms' not in k}
+
+    first, again, other = audit('0', 'a'), audit('0', 'b'), audit('1', 'c')
+    assert first['num_samples'] == 5
+    assert json.dumps(first, sort_keys=True) == json.dumps(
+        again, sort_keys=True)
+    assert first['coverage_pct'] != other['coverage_pct']
+    # The seed reaches the noise only: the evidence maps are the same.
+    assert first['evidence_pct'] == other['evidence_pct']

@@ -47,7 +47,13 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
         action='store_true',
         help='keep image steps too (slower; the packer is '
         'still dropped)')
-    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument(
+        '--seed',
+        type=int,
+        default=None,
+        help='seed of the action noise in training mode: set as the seed of '
+        'every pipeline step that takes one (ActionSampler); default: '
+        "the config's")
     parser.add_argument(
         '--cfg-options',
         nargs='+',

@@ -4,7 +4,13 @@
 Image loading, photometric / geometric image steps and the packer are
 dropped by default: the target steps never read pixels, and the audit needs
 the unpacked result keys (``corridor_mask``, ``risk_target``, ...).
+
+The action noise of training mode comes from the ``ActionSampler`` step's
+own ``seed`` (with each sample's token and epoch), not from a global
+generator: :func:`run_audit`'s ``seed`` therefore sets the ``seed`` of every
+step that takes one (:func:`seed_steps`).
 """
+import inspect
 import json
 import os
 import os.path as osp
@@ -20,7 +26,7 @@ from .target_audit import TargetAudit
 
 __all__ = [
     'DEFAULT_SKIP_PATTERNS', 'SPLIT_LOADERS', 'split_dataset_cfg',
-    'select_steps', 'run_audit', 'report_audit'
+    'select_steps', 'seed_steps', 'run_audit', 'report_audit'
 ]
 
 #: Substrings of pipeline step types dropped by default: image loading,
@@ -91,11 +97,40 @@ def select_steps(
     return kept, dropped
 
 
+def seed_steps(steps: Sequence, seed: int) -> Tuple[List, List[str]]:
+    """Set ``seed`` in the configs of the steps whose transform takes one.
+
+    Args:
+        steps (Sequence): Transform configs (dicts, ``type`` a registered
+            name or a class) or transform objects (left as they are).
+        seed (int): The seed to set.
+
+    Returns:
+        tuple[list, list[str]]: The steps (changed configs are copies) and
+        the type names of those given the seed.
+    """
+    from mmdet3d.registry import TRANSFORMS
+
+    out, seeded = [], []
+    for step in steps:
+        if isinstance(step, dict):
+            kind = step.get('type')
+            cls = TRANSFORMS.get(kind) if isinstance(kind, str) else kind
+            if cls is None:
+                raise KeyError(f'pipeline step type {kind!r} is not '
+                               'registered in mmdet3d.registry.TRANSFORMS')
+            if 'seed' in inspect.signature(cls.__init__).parameters:
+                step = dict(step, seed=int(seed))
+                seeded.append(_type_name(step))
+        out.append(step)
+    return out, seeded
+
+
 def run_audit(cfg: Config,
               split: str = 'train',
               max_samples: Optional[int] = None,
               skip_patterns: Iterable[str] = DEFAULT_SKIP_PATTERNS,
-              seed: int = 0,
+              seed: Optional[int] = None,
               log_every: int = 0) -> Tuple[TargetAudit, List[str]]:
     """Run the split's target pipeline and accumulate the audit.
 
@@ -107,8 +142,11 @@ def run_audit(cfg: Config,
         max_samples (int, optional): Audit only the first N samples.
         skip_patterns (Iterable[str]): See :func:`select_steps`; empty keeps
             every step (the packer then removes the keys the audit reads).
-        seed (int): Seeds Python's and numpy's global generators, so random
-            steps (action perturbation in training) repeat.
+        seed (int, optional): The ``seed`` of every step that takes one
+            (:func:`seed_steps`: the ``ActionSampler``'s action noise in
+            training mode), and of Python's and numpy's global generators
+            (for steps that use those). None keeps the config's step seeds
+            and seeds the global generators with 0.
         log_every (int): Print progress every N samples (0: never).
 
     Returns:
@@ -122,13 +160,15 @@ def run_audit(cfg: Config,
     grid = config_bev_grid(cfg)
     dataset_cfg = split_dataset_cfg(cfg, split)
     steps, dropped = select_steps(dataset_cfg.pop('pipeline'), skip_patterns)
+    if seed is not None:
+        steps, _ = seed_steps(steps, seed)
     dataset_cfg['pipeline'] = []
     dataset = DATASETS.build(dataset_cfg)
     transforms = [s if callable(s) else TRANSFORMS.build(s) for s in steps]
     names = [type(t).__name__ for t in transforms]
     audit = TargetAudit(grid)
-    random.seed(seed)
-    np.random.seed(seed)
+    random.seed(0 if seed is None else seed)
+    np.random.seed(0 if seed is None else seed)
     num = len(dataset) if max_samples is None else min(
         len(dataset), int(max_samples))
     if num == 0:
