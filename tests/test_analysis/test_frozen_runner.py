@@ -188,19 +188,25 @@ def test_runners_on_the_demo(cfg, demo_scene, tmp_path):
     torch.save(dict(state_dict=model.state_dict()), ckpt)
     run = run_frozen_interventions(small, ckpt, num_bootstrap=20, device='cpu')
     assert list(run['results']) == list(INTERVENTIONS)
-    assert run['num_samples'] == 3
+    # The demo's val split (tests/conftest.py): two scenes of 2 keyframes.
+    assert run['num_samples'] == 4
     correct = run['results']['correct']
-    assert correct['num_samples'] == 3 and correct['num_valid'] > 0
+    assert correct['num_samples'] == 4 and correct['num_valid'] > 0
     assert np.isfinite(correct['risk']['mean'])
     assert f'BEV {BEV} x {BEV}' in run['table']
-    # One scene: every cross-scene donor shares the recipient's scene.
-    assert run['same_scene_donors'] == 3
+    # Two scenes: every cross-scene donor comes from the other scene, and
+    # the scene bootstrap resamples two scenes (an interval, not a point).
+    assert run['same_scene_donors'] == 0
+    assert correct['num_scenes'] == 2
+    assert correct['risk']['low'] < correct['risk']['high']
     probes = run_evidence_probes(
         small, ['random', ckpt], max_cells=50, device='cpu')
     assert probes['names'] == ['A:random', 'B:random']
     res_a, res_b = (probes['results'][n] for n in probes['names'])
     assert list(res_a) == list(REGIONS)
     assert res_a['corridor']['num_test'] > 0
+    # Held out by scene: the probes are not tested on near-duplicates.
+    assert {res['split'] for res in res_a.values()} == {'scene'}
     # A checkpoint and the seeded initialisation it was saved from: one
     # model, so one answer on the same cells.
     assert json.dumps(

@@ -288,7 +288,7 @@ def test_rays_hit_the_annotated_boxes(nusc, demo, meta):
                                                           ann['num_lidar_pts'])
             counted.append(ann['num_lidar_pts'])
         # Scene 0 (the original layout) passes at least 8 boxes the LiDAR
-        # sees; the drawn layouts hold 1 to 3 oncoming vehicles, 2 to 6
+        # sees; the drawn layouts hold 1 to 3 oncoming vehicles, 4 to 8
         # parked ones and a lead car.
         if frame['scene_index'] == 0:
             assert sum(counted) > 500 and sum(c > 0 for c in counted) >= 8

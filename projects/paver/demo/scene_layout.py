@@ -136,7 +136,7 @@ def generate_layout(rng: np.random.Generator,
     """Draw a demo scene layout: the turn's direction and curvature
     (0.002 to 0.01 1/m), a convex ground profile (falling, flat or rising,
     slopes -3 % to +8 %), the global yaw and the traffic (a lead car, maybe
-    a follower, 1 to 3 oncoming vehicles, 2 to 6 parked vehicles, 1 to 3
+    a follower, 1 to 3 oncoming vehicles, 4 to 8 parked vehicles, 2 to 4
     pedestrians, maybe cones and a barrier), all along the road within the
     first 110 m.
 
@@ -174,14 +174,14 @@ def generate_layout(rng: np.random.Generator,
             ('vehicle.bus.rigid' if bus else 'vehicle.car', 'vehicle.moving',
              float(s0), 3.5, -float(rng.uniform(7.0, 10.0)), True,
              (2.9, 11.5, 3.4) if bus else (1.9, 4.7, 1.6)))
-    s_park = np.sort(rng.uniform(-15.0, 70.0, int(rng.integers(2, 7))))
+    s_park = np.sort(rng.uniform(-15.0, 70.0, int(rng.integers(4, 9))))
     for j, s0 in enumerate(s_park + 7.0 * np.arange(len(s_park))):
         truck = rng.uniform() < 0.2
         agents.append(
             ('vehicle.truck' if truck else 'vehicle.car', 'vehicle.parked',
              float(s0), -3.0, 0.0, bool(rng.uniform() < 0.3),
              (2.5, 7.5, 3.2) if truck else (1.85, 4.5, 1.55)))
-    for _ in range(int(rng.integers(1, 4))):
+    for _ in range(int(rng.integers(2, 5))):
         moving = rng.uniform() < 0.6
         side = rng.choice((-1.0, 1.0))
         agents.append(

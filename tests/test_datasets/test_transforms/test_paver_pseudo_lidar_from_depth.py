@@ -252,9 +252,11 @@ def _dilate(mask: np.ndarray) -> np.ndarray:
 def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     """Tolerance: >= 90 % of the LiDAR-OCCUPIED cells on annotated boxes lie
     within one cell (8-neighbourhood) of a pseudo-LiDAR OCCUPIED cell.
-    Measured with the config's stride 8: 95.4 % on this 3-frame scene
-    (per frame 91-100 %), 92.3 % on the 10-frame default scene (stride 4:
-    95.8 % / 93.3 %); 72-90 % fall in the very same cell. The misses are
+    Measured with the config's stride 8 on the tests' val split (two
+    scenes of 2 keyframes, tests/conftest.py; printed by this test with
+    -s): 94.7 %. On the former single-scene demo: 95.4 % on 3 frames (per
+    frame 91-100 %), 92.3 % on 10 (stride 4: 95.8 % / 93.3 %); 72-90 % fell
+    in the very same cell. The misses are
     geometry, not error: the LiDAR sits 0.3 m above the cameras and sees
     the upper part of vehicles over nearer ones, and close beside the car
     lies the gap between the side cameras' fields of view. One cell because
@@ -276,7 +278,7 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     for path in (CONFIG, PSEUDO_CONFIG):
         for step in Config.fromfile(path).val_dataloader.dataset.pipeline:
             steps.setdefault(step['type'], []).append(step)
-    load = TRANSFORMS.build(steps['LoadPointsFromFile'][0])
+    load = TRANSFORMS.build(steps['PaverLoadPointsFromFile'][0])
     pseudo = TRANSFORMS.build(steps['PaverPseudoLidarFromDepth'][0])
     evidence_cfg, evidence_cfg_pseudo = steps['LidarEvidenceTransform']
     # the rest of the pipeline unchanged
@@ -300,13 +302,16 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
         n_pseudo += occ_p.sum()
         n_pseudo_hit += (occ_p & _dilate(e_lidar == OCCUPIED)).sum()
         agree.append((e_lidar == e_pseudo).mean())
-    assert len(dataset) == len(meta['frames']) and n_lidar > 50 * len(dataset)
+    val_frames = [f for f in meta['frames'] if f['split'] == 'val']
+    assert len(dataset) == len(val_frames) and n_lidar > 50 * len(dataset)
     recall, precision = n_hit / n_lidar, n_pseudo_hit / n_pseudo
     assert recall >= 0.90, f'LiDAR box cells reproduced: {recall:.3f}'
-    # Measured 93.5 %: the cameras also see box sides the LiDAR does not.
+    # Measured 97.3 % (93.5 % on the single-scene demo): the cameras also
+    # see box sides the LiDAR does not.
     assert precision >= 0.85, \
         f'pseudo box cells near LiDAR ones: {precision:.3f}'
-    # Whole maps (unknown / free / occupied) agree on most cells (93.2-97.7 %).
+    # Whole maps (unknown / free / occupied) agree on most cells (98.0-99.0 %
+    # per val frame; 93.2-97.7 % on the single-scene demo).
     assert min(agree) >= 0.9, agree
     print(f'pseudo-LiDAR: recall@1 {recall:.4f}, precision@1 {precision:.4f}, '
           f'map agreement {np.round(agree, 4).tolist()}')
