@@ -1,5 +1,6 @@
-"""Evidence-map kernel: exact traversal against a slow reference, hand-built
-rays, the local-ground obstacle test and bad input."""
+"""Evidence-map kernel: exact traversal against the exact rational reference,
+hand-built rays, the local-ground obstacle test and bad input (ties:
+``test_evidence_map_ties``)."""
 import math
 
 import numpy as np
@@ -14,6 +15,8 @@ from projects.paver.ops.ground_estimate import (ground_grid_shape,
                                                 slope_limited_envelope)
 from projects.paver.ops.return_rules import ReturnRules
 from projects.paver.structures import BEVGrid
+from tests.test_ops.exact_traversal import (crossed_cells_exact,
+                                            exact_evidence_map)
 
 PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
 NO_BOX = (1e9, 1e9, 1e9, 1e9)  # self_box that holds nothing
@@ -23,56 +26,15 @@ def _grid(hw, pcr=PCR):
     return BEVGrid(pcr, hw)
 
 
-# --------------------------------------------------------------------------
-# Slow reference. Definition: a ray crosses a cell when the segment O -> P
-# spends a positive length in it (cells half-open). Along the segment, the
-# cell at parameter tau is (start cell) + step * (number of grid lines of
-# each axis met at t <= tau), t_k = (k - a0) * (1 / da) for line k. So the
-# crossed cells are read off at tau = 0 and at every distinct line time in
-# (0, 1). Nothing is stepped: lines are enumerated and counted.
-# --------------------------------------------------------------------------
-def _axis_lines(a0: float, da: float, a1: float, n: int):
-    if da == 0:
-        return math.floor(a0), 0, np.empty(0)
-    if da > 0:
-        start = math.floor(a0)
-        # lines past the far border only lead further outside: stop there
-        ks = np.arange(start + 1, min(math.floor(a1) + 1, n + 1) + 1)
-        step = 1
-    else:
-        start = math.ceil(a0) - 1
-        ks = np.arange(start, max(math.ceil(a1) - 1, -1) - 1, -1)
-        step = -1
-    t = (ks.astype(np.float64) - a0) * (1.0 / da)
-    return start, step, t[(t > 0) & (t < 1)]
-
-
+# The slow reference is the exact rational one of ``exact_traversal``
+# (Fractions and the crossing definition, not the kernel's arithmetic).
 def reference_crossed_cells(u0, v0, u1, v1, h, w):
     """In-grid (row, col) cells crossed by the open segment, as a set."""
-    du, dv = u1 - u0, v1 - v0
-    if du == 0 and dv == 0:
-        return set()
-    ix0, sx, tx = _axis_lines(u0, du, u1, w)
-    iy0, sy, ty = _axis_lines(v0, dv, v1, h)
-    taus = np.unique(np.concatenate([[0.0], tx, ty]))
-    cols = ix0 + sx * np.searchsorted(tx, taus, side='right')
-    rows = iy0 + sy * np.searchsorted(ty, taus, side='right')
-    keep = (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
-    return set(zip(rows[keep].tolist(), cols[keep].tolist()))
+    return crossed_cells_exact(u0, v0, u1, v1, h, w)
 
 
 def reference_trace(u, v, codes, origin_uv, hw):
-    h, w = hw
-    grid = np.full((h, w), UNKNOWN, np.uint8)
-    for i in np.flatnonzero(codes != RETURN_SKIP):
-        for r, c in reference_crossed_cells(origin_uv[0], origin_uv[1], u[i],
-                                            v[i], h, w):
-            grid[r, c] = FREE
-    for code, value in ((RETURN_GROUND, FREE), (RETURN_OBSTACLE, OCCUPIED)):
-        for i in np.flatnonzero(codes == code):
-            if 0 <= u[i] < w and 0 <= v[i] < h:
-                grid[math.floor(v[i]), math.floor(u[i])] = value
-    return grid
+    return exact_evidence_map(u, v, codes, origin_uv, hw)
 
 
 def _trace(endpoints, codes, origin, hw):
@@ -268,6 +230,48 @@ def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
         _grid((100, 100)),
         rules=dict(ground_max_slope=0.0, ground_cell=100))
     assert (codes[:6000] == RETURN_OBSTACLE).sum() > 1000
+
+
+def test_returns_whose_ground_was_never_seen_cast_no_ray():
+    # Every return beyond the ground grid (BEV range + 10 m margin: |x| <
+    # 25 m, |y| < 40 m): none shapes the ground, so the local ground is
+    # unknown everywhere. Such a return is no evidence: it casts no ray.
+    # (At HEAD the unknown ground was +inf, every return "ground", and its
+    # ray freed every cell on the way: an all-FREE map from no evidence.)
+    grid = _grid((100, 100))
+    rng = np.random.default_rng(0)
+    ang = rng.uniform(0, 2 * np.pi, 500)
+    far = np.c_[60 * np.cos(ang), 60 * np.sin(ang),
+                rng.uniform(-2.0, 0.0, 500)]
+    _, _, codes, ground = classify_returns(far, grid)
+    assert np.isinf(ground).all()
+    assert (codes == RETURN_SKIP).all()
+    assert (build_evidence_map(far, grid) == UNKNOWN).all()
+    # A mix: with one usable return on the ground grid the slope-limited
+    # envelope is finite everywhere (known ground is all or nothing), so
+    # the same far returns read their nearest border cell and cast by
+    # their height above it.
+    pts = np.concatenate([far, [[5.0, 5.0, -1.8]]])
+    _, _, codes, ground = classify_returns(pts, grid)
+    assert np.isfinite(ground).all()
+    rules = ReturnRules()
+    rows, cols = ground_grid_shape(grid, rules.ground_cell,
+                                   rules.ground_margin)
+    c = np.clip(
+        (far[:, 0] - (grid.x_min - rules.ground_margin)) / rules.ground_cell,
+        0, cols - 1).astype(int)
+    r = np.clip(
+        (far[:, 1] - (grid.y_min - rules.ground_margin)) / rules.ground_cell,
+        0, rows - 1).astype(int)
+    height = far[:, 2] - ground[r, c]
+    expected = np.where(
+        height > rules.max_height, RETURN_SKIP,
+        np.where(height > rules.obstacle_height, RETURN_OBSTACLE,
+                 RETURN_GROUND))
+    np.testing.assert_array_equal(codes[:500], expected)
+    assert (codes[:500] != RETURN_SKIP).sum() > 100
+    assert codes[500] == RETURN_GROUND
+    assert (build_evidence_map(pts, grid) == FREE).sum() > 100
 
 
 def test_valid_return_rules():

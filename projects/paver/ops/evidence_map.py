@@ -13,17 +13,40 @@ cells are unit squares, so non-square metric cells need no special case. (The
 division before the multiplication keeps the nuScenes sensor origin exactly on
 the cell corner ``(50, 50)`` / ``(100, 100)``.)
 
-Traversal rule (Amanatides & Woo 1987, made exact and tie-safe): a ray from
-the sensor ``O`` to a return ``P`` *crosses* a cell when the segment spends a
-positive length in it. The traversal starts in the cell of ``O + eps (P - O)``,
-computes the parameter ``t`` of each next grid line directly from its index,
-``(k - u0) * (1 / du)`` (no accumulated ``t_delta`` rounding), and, when an x
-line and a y line are met at the same ``t`` (a corner), steps diagonally, so
-the two side cells touched only at the corner are not crossed. It stops at
-``t >= 1`` or where the ray leaves the grid box. The endpoint cell is the cell
-that contains ``P`` (``floor``), which differs from the last crossed cell when
-``P`` lies exactly on a grid line approached from below. The sensor may lie
-outside the grid (cells before the ray enters are stepped over, unmarked).
+Traversal rule (Amanatides & Woo 1987, made exact): a ray from the sensor
+``O`` to a return ``P`` *crosses* a cell when the segment spends a positive
+length in it (cells half-open). So:
+
+- through a lattice point (an x line and a y line met at the same ``t``) the
+  ray passes diagonally and frees neither side cell, which it only touches;
+- a ray ending exactly on a grid line does not enter the cell beyond it (the
+  line through the end point is not crossed); the endpoint cell is the cell
+  that contains ``P`` (``floor``), which is that next cell when ``P`` is
+  approached from below;
+- a ray along a grid line lies in the cells on its upper side (half-open);
+- the sensor may lie outside the grid (cells before the ray enters are
+  stepped over, unmarked); a ray stops where it leaves the grid.
+
+"Exact" means exact for the float64 endpoints as given: the crossed cells
+are those of the real segment between the two stored cell-unit points, with
+no rounding anywhere in the decision (the rational reference in
+tests/test_ops/exact_traversal.py agrees on every ray of a 20,800-ray tie
+stress set; sub-ulp near misses: none differ). The next x and y lines are
+ordered by their float parameters where that order is certain, and by an
+exact sign of ``(k - u0) * (v1 - v0) - (j - v0) * (u1 - u0)`` (float
+expansions, :func:`_exact_cross_sign`) within a margin of a tie; where a
+line falls relative to the end point and to the grid border is an integer
+fact. Exact for cell-unit coordinates below ``2**500`` in magnitude (no
+overflow in the exact products); the metres -> cell-units conversion before
+it (:meth:`BEVGrid.to_cell_units`) rounds as it always did, so a tie in
+metres is a tie here only where that conversion is exact (the nuScenes
+sensor origin is: ``(50, 50)`` / ``(100, 100)``).
+
+Speed: most cells near the sensor are crossed by thousands of rays. After a
+seed pass, every in-grid cell closer to the sensor than the nearest non-FREE
+cell is FREE, so the remaining rays are traced from their endpoint inwards
+and stop at that disk (:func:`_trace_all`), the same map as tracing each ray
+in full (:func:`_trace_all_plain`, tested).
 
 Marking: all cells start UNKNOWN; every valid ray frees the cells it crosses
 inside the grid (rays leaving the grid included); a ground return also frees
@@ -48,92 +71,207 @@ __all__ = [
 ]
 
 #: Per-return classes (int8) of :func:`classify_returns`.
-RETURN_SKIP = 0  # not used at all (non-finite, self-return, too high)
+RETURN_SKIP = 0  # no ray: non-finite, self-return, too high, ground unseen
 RETURN_GROUND = 1  # frees its ray, endpoint cell included
 RETURN_OBSTACLE = 2  # frees its ray, endpoint cell OCCUPIED
 
 ArrayLike = Union[np.ndarray, Sequence[Sequence[float]]]
 
+# Exact predicate: the one place a near tie is decided.
+_SPLITTER = 134217729.0  # 2**27 + 1: Dekker's split of a float64
+# Two float crossing parameters within this factor of each other may be
+# misordered by rounding (each carries at most 4 roundings, relative error
+# <= 4 * 2**-53 = 4.4e-16); such pairs are ordered by the exact predicate.
+# 2e-14 is ~20x that bound, so the float order is only trusted where it is
+# certain.
+_NEAR = 1.0 + 2.0e-14
+# Pass 1 of ``_trace_all`` traces every ``_SEED_STRIDE``-th in-grid ray in
+# full (with all rays that leave the grid) before the covered disk is
+# measured. 8: at 20k rays the seed rays are ~0.14 deg apart, denser than the
+# cells at the disk's edge on the real sweep; fewer seeds shrink the disk.
+_SEED_STRIDE = 8
 
-@njit(cache=True)
-def _axis_setup(a0: float, da: float):
-    """Start cell, step, next grid line and 1/da along one axis."""
-    if da > 0.0:
+
+@njit(cache=True, nogil=True)
+def _two_sum(a: float, b: float):
+    """``a + b`` as ``(s, e)`` with ``s + e`` exact (Knuth)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True, nogil=True)
+def _two_prod(a: float, b: float):
+    """``a * b`` as ``(p, e)`` with ``p + e`` exact (Dekker; no FMA needed,
+    exact for ``|a|, |b| < 2**996``)."""
+    p = a * b
+    c = _SPLITTER * a
+    ahi = c - (c - a)
+    alo = a - ahi
+    c = _SPLITTER * b
+    bhi = c - (c - b)
+    blo = b - bhi
+    return p, alo * blo - (((p - ahi * bhi) - alo * bhi) - ahi * blo)
+
+
+@njit(cache=True, nogil=True)
+def _exact_cross_sign(a0: float, b0: float, a1: float, b1: float, ka: float,
+                      kb: float) -> int:
+    """Sign of ``(ka - a0) * (b1 - b0) - (kb - b0) * (a1 - a0)``, exactly.
+
+    The four differences are split into exact two-float sums, the eight
+    products of their parts into exact two-float products, and the sixteen
+    terms summed into a non-overlapping expansion (Shewchuk 1997,
+    Grow-Expansion), whose most significant non-zero part has the sign of
+    the exact sum. Only reached for near ties, so its cost does not matter.
+    """
+    ah, al = _two_sum(ka, -a0)
+    bh, bl = _two_sum(b1, -b0)
+    ch, cl = _two_sum(kb, -b0)
+    dh, dl = _two_sum(a1, -a0)
+    factors = ((ah, bh, 1.0), (ah, bl, 1.0), (al, bh, 1.0), (al, bl, 1.0),
+               (ch, dh, -1.0), (ch, dl, -1.0), (cl, dh, -1.0), (cl, dl, -1.0))
+    expansion = np.zeros(16)
+    m = 0
+    for x, y, sign in factors:
+        p, e = _two_prod(x, y)
+        for q in (e * sign, p * sign):
+            for i in range(m):
+                q, expansion[i] = _two_sum(q, expansion[i])
+            expansion[m] = q
+            m += 1
+    for i in range(m - 1, -1, -1):
+        if expansion[i] != 0.0:
+            return 1 if expansion[i] > 0.0 else -1
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _axis_start(a0: float, a1: float, n: int):
+    """Start cell, step, first grid line and stop line along one axis of the
+    segment a0 -> a1 on a grid of ``n`` cells.
+
+    The stop line is the first line *not* to cross: the first one at or
+    past the end point (a line through the end point is not crossed, the
+    ray does not enter the next cell) or the grid's far border (crossing it
+    leaves the grid), whichever comes first. Both are exact float integers.
+    """
+    if a1 > a0:
         i = int(math.floor(a0))
-        return i, 1, i + 1.0, 1.0 / da
-    if da < 0.0:
+        return i, 1, i + 1.0, min(math.ceil(a1), float(n))
+    if a1 < a0:
+        # Leaving a0 downwards: a0 on a line k starts in cell k - 1.
         i = int(math.ceil(a0)) - 1
-        return i, -1, float(i), 1.0 / da
-    # No motion on this axis: its next line is never met. A line "at a0 + 1"
-    # times 1/0 = inf gives t = inf through the same expression as the others.
-    return int(math.floor(a0)), 0, a0 + 1.0, math.inf
+        return i, -1, float(i), max(math.floor(a1), 0.0)
+    return int(math.floor(a0)), 0, math.inf, math.inf
 
 
-@njit(cache=True)
-def _trace_ray(grid: np.ndarray, u0: float, v0: float, u1: float,
-               v1: float) -> None:
-    """Set FREE every in-grid cell the open segment (u0,v0)->(u1,v1) crosses.
+@njit(cache=True, nogil=True)
+def _trace_segment(grid: np.ndarray, u0: float, v0: float, u1: float,
+                   v1: float, t_stop: float) -> None:
+    """Set FREE every in-grid cell the segment (u0,v0)->(u1,v1) crosses.
 
-    The crossing parameter of grid line ``k`` is ``(k - u0) * (1 / du)``
-    (the tests' reference uses the same expression, so ties agree bit for
-    bit); it is recomputed from the line index at every step rather than
-    accumulated, so rounding never drifts along a long ray.
+    Exact for float64 endpoints (module docstring). The next x and y lines
+    are ordered by their float parameters ``(k - u0) * (1 / du)`` only
+    where that order is certain (they differ by more than the factor
+    ``_NEAR``); a near tie is decided by :func:`_exact_cross_sign`, and an
+    exact tie (the segment passes through the lattice point) steps
+    diagonally. The traversal ends before the first stop line
+    (:func:`_axis_start`); on the fast path that test is ``t >= t_end``
+    against the stop line's parameter, which is exact because the float
+    parameter of a line grows strictly with its index and the certain order
+    puts the other axis' stop line later.
+
+    ``t_stop`` also cuts the traversal: no line at a float parameter
+    ``>= t_stop`` is crossed (inf: the whole segment). The caller makes it
+    conservative (the cells beyond it are known FREE).
     """
     h, w = grid.shape
-    du = u1 - u0
-    dv = v1 - v0
-    if du == 0.0 and dv == 0.0:
+    ix, sx, bx, kx = _axis_start(u0, u1, w)
+    iy, sy, by, ky = _axis_start(v0, v1, h)
+    if sx == 0 and sy == 0:
         return  # zero length: crosses nothing
-    ix, sx, bx, idu = _axis_setup(u0, du)
-    iy, sy, by, idv = _axis_setup(v0, dv)
-    tx = (bx - u0) * idu
-    ty = (by - v0) * idv
-    # Last t worth visiting: the segment end or where the ray leaves the
-    # grid box (later cells are outside), whichever comes first.
-    t_end = 1.0
-    if sx > 0:
-        t_end = min(t_end, (w - u0) * idu)
-    elif sx < 0:
-        t_end = min(t_end, (0.0 - u0) * idu)
-    if sy > 0:
-        t_end = min(t_end, (h - v0) * idv)
-    elif sy < 0:
-        t_end = min(t_end, (0.0 - v0) * idv)
-    # Branchy on purpose: measured 2.5x faster than a branch-free update.
+    # Outside on one axis and not moving towards the grid: never enters.
+    if ((ix >= w and sx >= 0) or (ix < 0 and sx <= 0) or (iy >= h and sy >= 0)
+            or (iy < 0 and sy <= 0)):
+        return
+    idu = 1.0 / (u1 - u0) if sx != 0 else 0.0
+    idv = 1.0 / (v1 - v0) if sy != 0 else 0.0
+    tx = (bx - u0) * idu if sx != 0 else math.inf
+    ty = (by - v0) * idv if sy != 0 else math.inf
+    t_end = t_stop
+    if sx != 0:
+        t_end = min(t_end, (kx - u0) * idu)
+    if sy != 0:
+        t_end = min(t_end, (ky - v0) * idv)
+    # Branchy on purpose (the certain order steps at once; measured faster
+    # than deciding first and stepping after, and than a branch-free
+    # update). Near ties leave the fast branches for the exact predicate.
     while True:
         if 0 <= ix < w and 0 <= iy < h:
             grid[iy, ix] = FREE
-        if tx < ty:
+        if ty > tx * _NEAR:  # the x line comes first, certainly
             if tx >= t_end:
-                break
+                return
             ix += sx
             bx += sx
             tx = (bx - u0) * idu
-        elif ty < tx:
+        elif tx > ty * _NEAR:  # the y line
             if ty >= t_end:
-                break
+                return
             iy += sy
             by += sy
             ty = (by - v0) * idv
-        else:  # corner: both lines at the same t, step diagonally
-            if tx >= t_end:
-                break
-            ix += sx
-            bx += sx
-            tx = (bx - u0) * idu
-            iy += sy
-            by += sy
-            ty = (by - v0) * idv
+        else:  # near or exact tie: stop lines tested exactly
+            order = _exact_cross_sign(u0, v0, u1, v1, bx, by) * sx * sy
+            if order < 0:
+                if bx == kx or tx >= t_stop:
+                    return
+                ix += sx
+                bx += sx
+                tx = (bx - u0) * idu
+            elif order > 0:
+                if by == ky or ty >= t_stop:
+                    return
+                iy += sy
+                by += sy
+                ty = (by - v0) * idv
+            else:  # through the lattice point: diagonal
+                if bx == kx or by == ky or tx >= t_stop:
+                    return
+                ix += sx
+                bx += sx
+                tx = (bx - u0) * idu
+                iy += sy
+                by += sy
+                ty = (by - v0) * idv
 
 
-@njit(cache=True)
-def _trace_all(u: np.ndarray, v: np.ndarray, codes: np.ndarray, u0: float,
-               v0: float, h: int, w: int) -> np.ndarray:
-    grid = np.zeros((h, w), dtype=np.uint8)  # UNKNOWN
+@njit(cache=True, nogil=True)
+def _free_radius(grid: np.ndarray, u0: float, v0: float) -> float:
+    """Distance, in cell units, from (u0, v0) to the nearest in-grid cell
+    that is not FREE (inf: every cell is FREE). Every in-grid cell that
+    comes closer to (u0, v0) than this is FREE."""
+    h, w = grid.shape
+    best = math.inf  # squared distance
+    for r in range(h):
+        dy = max(0.0, r - v0, v0 - (r + 1.0))
+        if dy * dy >= best:
+            continue
+        for c in range(w):
+            if grid[r, c] != FREE:
+                dx = max(0.0, c - u0, u0 - (c + 1.0))
+                d2 = dx * dx + dy * dy
+                if d2 < best:
+                    best = d2
+    return math.sqrt(best)
+
+
+@njit(cache=True, nogil=True)
+def _mark_endpoints(grid: np.ndarray, u: np.ndarray, v: np.ndarray,
+                    codes: np.ndarray) -> None:
+    h, w = grid.shape
     n = u.shape[0]
-    for i in range(n):
-        if codes[i] != RETURN_SKIP:
-            _trace_ray(grid, u0, v0, u[i], v[i])
     for i in range(n):
         if codes[i] == RETURN_GROUND:
             # Float tests first: int() of a huge coordinate is undefined.
@@ -143,6 +281,66 @@ def _trace_all(u: np.ndarray, v: np.ndarray, codes: np.ndarray, u0: float,
         if codes[i] == RETURN_OBSTACLE:
             if 0.0 <= u[i] < w and 0.0 <= v[i] < h:
                 grid[int(math.floor(v[i])), int(math.floor(u[i]))] = OCCUPIED
+
+
+@njit(cache=True, nogil=True)
+def _trace_all_plain(u: np.ndarray, v: np.ndarray, codes: np.ndarray,
+                     u0: float, v0: float, h: int, w: int) -> np.ndarray:
+    """The plain traversal: every ray in full from the sensor, then the
+    endpoint marks. Same map as :func:`_trace_all` (tested); the
+    benchmark's baseline."""
+    grid = np.zeros((h, w), dtype=np.uint8)  # UNKNOWN
+    for i in range(u.shape[0]):
+        if codes[i] != RETURN_SKIP:
+            _trace_segment(grid, u0, v0, u[i], v[i], math.inf)
+    _mark_endpoints(grid, u, v, codes)
+    return grid
+
+
+@njit(cache=True, nogil=True)
+def _trace_all(u: np.ndarray, v: np.ndarray, codes: np.ndarray, u0: float,
+               v0: float, h: int, w: int) -> np.ndarray:
+    """Every ray's crossed cells, then the endpoint marks (module docstring),
+    skipping the part of each ray that lies in a disk already all FREE.
+
+    Pass 1 traces the rays that end outside the grid and every
+    ``_SEED_STRIDE``-th other ray in full. Every in-grid cell closer to the
+    sensor than ``r`` (:func:`_free_radius`) is then FREE, so pass 2 traces
+    each remaining ray from its endpoint towards the sensor and stops where
+    it enters that disk (a ray shorter than ``r`` is skipped). A ray crosses
+    the same cells in either direction (the crossing rule is symmetric), and
+    the skipped cells are FREE already, so the map equals the plain
+    traversal's cell for cell; on the real sweep pass 2 skips about
+    two thirds of the steps.
+    """
+    grid = np.zeros((h, w), dtype=np.uint8)  # UNKNOWN
+    n = u.shape[0]
+    for i in range(n):
+        if codes[i] == RETURN_SKIP:
+            continue
+        if (i % _SEED_STRIDE == 0
+                or not (0.0 <= u[i] < w and 0.0 <= v[i] < h)):
+            _trace_segment(grid, u0, v0, u[i], v[i], math.inf)
+    # Margins far above the float error of the stop test (~1e-15 relative).
+    r = _free_radius(grid, u0, v0) * (1.0 - 1e-9) - 1e-6
+    for i in range(n):
+        if codes[i] == RETURN_SKIP:
+            continue
+        if (i % _SEED_STRIDE == 0
+                or not (0.0 <= u[i] < w and 0.0 <= v[i] < h)):
+            continue
+        du = u[i] - u0
+        dv = v[i] - v0
+        length = math.sqrt(du * du + dv * dv)
+        if r > 0.0:
+            if length <= r:
+                continue  # the whole ray lies in the FREE disk
+            t_stop = 1.0 - r / length
+        else:
+            t_stop = math.inf
+        # Reversed: from the endpoint, so the cut falls at its end.
+        _trace_segment(grid, u[i], v[i], u0, v0, t_stop)
+    _mark_endpoints(grid, u, v, codes)
     return grid
 
 
@@ -227,7 +425,12 @@ def _classify(points: np.ndarray, x_min: float, y_min: float, x_max: float,
         k = gk[i]
         if k < 0:
             continue
-        height = float(points[i, 2]) - ground_flat[k]  # -inf: ground unseen
+        g = ground_flat[k]
+        if g == math.inf:
+            # Ground never seen (no usable return on the ground grid): the
+            # height is unknown, so the return is no evidence, no ray.
+            continue
+        height = float(points[i, 2]) - g
         if height > max_height:
             continue
         codes[

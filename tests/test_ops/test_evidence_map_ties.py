@@ -1,0 +1,217 @@
+"""The evidence-map traversal is exact at every tie.
+
+Against the exact rational reference of ``exact_traversal`` (Fractions, the
+definition, not the kernel's arithmetic) on a tie-stress set of more than
+20,000 rays at the VAD-Tiny and VAD-Base grids, ray by ray, in both
+directions (the kernel traces most rays from their endpoint back), and as
+whole maps through the public ``trace_evidence``. Hand-built cases pin the
+two tie rules: through a lattice point a ray goes diagonally, and a ray
+ending exactly on a grid line does not enter the cell beyond it. The
+kernel before this test (crossing times ``(k - a0) * (1 / da)``) fails
+them: it differs from the reference on 1,825 of the 20,800 stress rays
+(at least 107 per grid and origin), and on all but one hand-built case.
+Sub-ulp near misses (rays one ulp off a lattice point): the kernel's
+near-tie predicate is exact, so 0 of them differ.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from projects.paver.ops.evidence_map import (FREE, OCCUPIED, RETURN_GROUND,
+                                             RETURN_OBSTACLE, UNKNOWN,
+                                             _exact_cross_sign,
+                                             _trace_all_plain, _trace_segment,
+                                             trace_evidence)
+from projects.paver.structures import BEVGrid
+from tests.test_ops.exact_traversal import (crossed_cells_exact,
+                                            exact_evidence_map)
+
+PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)  # both VAD model configs
+GRIDS = {hw: BEVGrid(PCR, hw) for hw in ((100, 100), (200, 200))}
+
+
+def sensor_origins(grid):
+    """Sensor positions in cell units, from metres through BEVGrid: the
+    nuScenes LiDAR origin (a lattice point), one cell off (a lattice point),
+    half a cell off and the rear axle 0.94 m behind the LiDAR (neither
+    rounds to a dyadic number)."""
+    metres = [(0.0, 0.0), grid.cell_size,
+              (grid.cell_size[0] / 2, grid.cell_size[1] / 2), (0.0, -0.94)]
+    return [
+        tuple(float(c) for c in grid.to_cell_units(x, y)) for x, y in metres
+    ]
+
+
+def _spread(lo, hi, n, unit=1.0):
+    """``n`` values from ``lo`` to ``hi`` rounded to multiples of ``unit``
+    (so they are lattice lines, halves or quarters)."""
+    return np.unique(np.round(np.linspace(lo, hi, n) / unit) * unit)
+
+
+def stress_rays(grid, origin):
+    """About 2,600 endpoints (N, 2) in cell units that make ties from
+    ``origin`` on ``grid`` (lattice values reach 2 cells past the border)."""
+    h, w = grid.bev_hw
+    u0, v0 = origin
+    lattice = np.stack(
+        np.meshgrid(_spread(-2, w + 2, 30), _spread(-2, h + 2, 30)),
+        -1).reshape(-1, 2)
+    rays = [lattice]  # 900 lattice points
+    for off in ((0.5, 0.0), (0.0, 0.5), (0.5, 0.5), (0.25, 0.75), (0.75,
+                                                                   0.25)):
+        rays.append(lattice[::5] + off)  # half and quarter offsets: 900
+    s = _spread(-w / 2 - 2, w / 2 + 2, 50, 0.25)
+    for a, b in ((1, 1), (1, -1), (1, 2), (2, 1), (1, -3), (3, 5)):
+        # diagonals, anti-diagonals and steeper lattice directions from the
+        # sensor and from the nearest lattice point: 600
+        rays.append(np.stack([u0 + a * s, v0 + b * s], 1))
+        rays.append(np.stack([np.floor(u0) + a * s, np.floor(v0) + b * s], 1))
+    # along grid lines (through the sensor where it lies on one) and along
+    # the lines through the nearest lattice point: 200
+    t = _spread(-2, w + 2, 50, 0.25)
+    rays += [
+        np.stack([t, np.full_like(t, v0)], 1),
+        np.stack([np.full_like(t, u0), t], 1),
+        np.stack([t, np.full_like(t, np.floor(v0))], 1),
+        np.stack([np.full_like(t, np.floor(u0)), t], 1)
+    ]
+    return np.concatenate(rays)
+
+
+def _kernel_cells(u0, v0, u1, v1, hw):
+    grid = np.zeros(hw, np.uint8)
+    _trace_segment(grid, u0, v0, u1, v1, math.inf)
+    return set(map(tuple, np.argwhere(grid == FREE).tolist()))
+
+
+@pytest.fixture(scope='module')
+def stress_results():
+    """Per grid and origin: rays, and per ray whether the kernel (both
+    directions) equals the exact reference."""
+    out = []
+    for hw, grid in GRIDS.items():
+        for origin in sensor_origins(grid):
+            e = stress_rays(grid, origin)
+            ok_fwd = np.zeros(len(e), bool)
+            ok_rev = np.zeros(len(e), bool)
+            for i, (u1, v1) in enumerate(e.tolist()):
+                ref = crossed_cells_exact(*origin, u1, v1, *hw)
+                ok_fwd[i] = _kernel_cells(*origin, u1, v1, hw) == ref
+                ok_rev[i] = _kernel_cells(u1, v1, *origin, hw) == ref
+            out.append((hw, origin, e, ok_fwd, ok_rev))
+    return out
+
+
+def test_stress_rays_match_the_exact_reference(stress_results):
+    total = sum(len(r[2]) for r in stress_results)
+    assert total >= 20000
+    for hw, origin, e, ok_fwd, ok_rev in stress_results:
+        bad = np.flatnonzero(~(ok_fwd & ok_rev))
+        assert bad.size == 0, (f'{hw} origin {origin}: {bad.size} of '
+                               f'{len(e)} rays differ, e.g. {e[bad[:5]]}')
+
+
+def test_stress_maps_match_the_exact_reference():
+    # Whole maps through the public kernel (its covered-disk shortcut on)
+    # and the plain traversal, mixed classes.
+    for hw, grid in GRIDS.items():
+        for origin in sensor_origins(grid)[::3]:
+            e = stress_rays(grid, origin)[::6]
+            codes = np.resize(
+                np.array([RETURN_GROUND, RETURN_OBSTACLE, RETURN_GROUND],
+                         np.int8), len(e))
+            ref = exact_evidence_map(e[:, 0], e[:, 1], codes, origin, hw)
+            np.testing.assert_array_equal(
+                trace_evidence(e[:, 0], e[:, 1], codes, origin, hw), ref)
+            np.testing.assert_array_equal(
+                _trace_all_plain(e[:, 0], e[:, 1], codes, *origin, *hw), ref)
+
+
+def test_sub_ulp_near_misses():
+    """Rays nudged one ulp off a lattice point miss it by less than an ulp:
+    the exact answer then frees one side cell, which rounding alone cannot
+    see. The kernel's near-tie predicate is exact, so none of them may
+    differ from the reference (0 near-misses remain; docs/method.md)."""
+    hw = (200, 200)
+    origin = (100.0, 100.0)
+    pts = np.array([(100.0 + a * k, 100.0 + b * k)
+                    for a, b in ((1, 1), (1, -1), (2, 1), (3, 5), (1, 3))
+                    for k in (7, 13, 19)])
+    nudged = []
+    for u1, v1 in pts:
+        for du, dv in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            nudged.append((np.nextafter(u1, u1 + du) if du else u1,
+                           np.nextafter(v1, v1 + dv) if dv else v1))
+    nudged = np.array(nudged)
+    side_cells = 0
+    for u1, v1 in nudged.tolist():
+        ref = crossed_cells_exact(*origin, u1, v1, *hw)
+        assert _kernel_cells(*origin, u1, v1, hw) == ref
+        assert _kernel_cells(u1, v1, *origin, hw) == ref
+        # the exact tie ray, for comparison: a near miss frees more
+        tie = crossed_cells_exact(*origin, round(u1), round(v1), *hw)
+        side_cells += len(ref - tie) > 0
+    assert side_cells > 0  # the set does hold sub-ulp near misses
+
+
+def test_exact_cross_sign_against_fractions():
+    from fractions import Fraction
+    rng = np.random.default_rng(0)
+    for _ in range(3000):
+        a0, b0 = rng.uniform(0, 200, 2)
+        k = rng.integers(-5, 205, 2).astype(float)
+        # endpoints on, or one or two ulps off, the line through a0 -> k
+        s = rng.uniform(1.0, 3.0)
+        a1 = a0 + s * (k[0] - a0)
+        b1 = b0 + s * (k[1] - b0)
+        for _ in range(int(rng.integers(0, 3))):
+            b1 = np.nextafter(b1, np.inf)
+        exact = ((Fraction(k[0]) - Fraction(a0)) *
+                 (Fraction(b1) - Fraction(b0)) -
+                 (Fraction(k[1]) - Fraction(b0)) *
+                 (Fraction(a1) - Fraction(a0)))
+        sign = (exact > 0) - (exact < 0)
+        assert _exact_cross_sign(a0, b0, a1, b1, k[0], k[1]) == sign
+
+
+# -------------------------------------------------------------- hand-built
+def test_ray_through_a_lattice_point_goes_diagonally():
+    # 25 / 35 == 45 / 63: the ray (100, 100) -> (135, 163) passes the
+    # lattice point (125, 145); 25 * (1 / 35) = 0.7142857142857143 but
+    # 45 * (1 / 63) = 0.7142857142857142, so reciprocal crossing times
+    # freed the side cell (145, 124).
+    grid = trace_evidence(
+        np.array([135.0]), np.array([163.0]),
+        np.array([RETURN_GROUND], np.int8), (100.0, 100.0), (200, 200))
+    assert grid[144, 124] == FREE and grid[145, 125] == FREE
+    assert grid[145, 124] == UNKNOWN and grid[144, 125] == UNKNOWN
+    assert set(map(
+        tuple,
+        np.argwhere(grid == FREE).tolist())) == (
+            crossed_cells_exact(100.0, 100.0, 135.0, 163.0, 200, 200)
+            | {(163, 135)})
+
+
+@pytest.mark.parametrize(
+    'end, origin, beyond, cell',
+    [
+        ((1.0, 50.5), (50.0, 50.5), (50, 0), (50, 1)),  # leftwards
+        ((50.5, 1.0), (50.5, 50.0), (0, 50), (1, 50)),  # downwards
+        ((99.0, 50.5), (50.0, 50.5), None, (50, 99)),  # rightwards
+        ((1.0, 1.0), (50.0, 50.0), (0, 0), (1, 1)),  # on a lattice point
+    ])
+def test_ray_ending_on_a_grid_line_does_not_enter_the_next_cell(
+        end, origin, beyond, cell):
+    # |du| = 49: 49 * (1 / 49) = 0.9999999999999999 < 1, so reciprocal
+    # crossing times stepped over the end line.
+    u, v = np.array([end[0]]), np.array([end[1]])
+    grid = trace_evidence(u, v, np.array([RETURN_OBSTACLE], np.int8), origin,
+                          (100, 100))
+    assert grid[cell] == OCCUPIED  # floor(P): the endpoint cell
+    if beyond is not None:
+        assert grid[beyond] == UNKNOWN
+    np.testing.assert_array_equal(
+        grid,
+        exact_evidence_map(u, v, np.array([RETURN_OBSTACLE]), origin,
+                           (100, 100)))
