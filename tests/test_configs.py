@@ -45,7 +45,9 @@ def test_config_builds(path):
     assert tuple(evidence['bev_grid']['bev_hw']) == grid
     scale = next(t for t in pipeline
                  if t['type'] == 'PaverMultiViewScalePad')['scale']
-    assert scale == (1.0 if uniad else 0.4 if tiny else 0.8)
+    # The Bench2Drive demo's one reduction: images scaled 0.25 on CPU.
+    full = 0.25 if name.endswith('_b2d-demo.py') else 1.0
+    assert scale == (full if uniad else 0.4 if tiny else 0.8)
     b2d = name.endswith('_b2d.py') or name.endswith('_b2d-demo.py')
     assert cfg.train_dataloader.dataset.type == ('PaverB2DDataset' if b2d else
                                                  'PaverNuScenesDataset')
