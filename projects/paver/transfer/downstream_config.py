@@ -11,7 +11,10 @@ does exactly that with the standard library, and
 neck, ``pts_bbox_head`` with ``bev_h``/``bev_w`` and its transformer), the
 train pipeline (``NormalizeMultiviewImage``,
 ``RandomScaleImageMultiViewImage``, ``PadMultiViewImage``) and the dataset
-type (camera order of its info files).
+type (camera order of its info files). Bench2DriveZoo's UniAD configs have
+the same layout (``BEVFormerTrackHead`` with ``bev_h``/``bev_w``,
+``UniADPerceptionTransformer``) and no ``RandomScaleImageMultiViewImage``:
+scale 1.
 
 Standard library only.
 """
@@ -22,16 +25,21 @@ import types
 from collections import OrderedDict
 from typing import Any, Dict, List, Mapping, Optional
 
-from ..structures.conventions import VAD_CAMERA_ORDER
+from ..structures.conventions import B2D_CAMERA_ORDER, VAD_CAMERA_ORDER
 from .contract import CONTRACT_NAMES, ImageNorm, contract_table, padded_size
 from .encoder_spec import spec_from_model_cfg
 
 #: Camera order of the info files each downstream dataset type reads (the
-#: converters of VAD and GenAD write VAD's order). A config may state its
+#: converters of VAD and GenAD write VAD's order; Bench2DriveZoo's datasets,
+#: mmcv/datasets/B2D_*dataset.py, iterate ``info['sensors']``, which its
+#: prepare_B2D.py fills in its ``CAMERAS`` order). A config may state its
 #: own as ``camera_order`` (top level or in ``data.train``).
 DOWNSTREAM_CAMERA_ORDER: Dict[str, tuple] = {
     'VADCustomNuScenesDataset': VAD_CAMERA_ORDER,
     'GenADCustomNuScenesDataset': VAD_CAMERA_ORDER,
+    'B2D_Dataset': B2D_CAMERA_ORDER,  # Bench2DriveZoo's BEVFormer
+    'B2D_E2E_Dataset': B2D_CAMERA_ORDER,  # its UniAD
+    'B2D_VAD_Dataset': B2D_CAMERA_ORDER,  # its VAD
 }
 
 #: Rows that do not change the transferred numbers (only how the downstream

@@ -14,7 +14,8 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
-from .contract import IMAGENET_RGB, InputContract, contract_table
+from ..structures.conventions import B2D_CAMERA_ORDER
+from .contract import BGR_STD1, IMAGENET_RGB, InputContract, contract_table
 from .encoder_spec import EncoderSpec, Shape, expected_keys
 
 
@@ -79,6 +80,38 @@ _GENAD_NOTES = (
     'deformable_attention MSDeformableAttention3D + output_proj, ffns, '
     'norms); the encoder is VAD-Tiny\'s, inputs ImageNet RGB')
 
+# x, y [-51.2, 51.2), z [-5, 3): Bench2DriveZoo's UniAD configs.
+_UNIAD_B2D_RANGE = (-51.2, -51.2, -5.0, 51.2, 51.2, 3.0)
+_B2DZOO = 'Thinklab-SJTU/Bench2DriveZoo'
+_UNIAD_TINY_B2D_NOTES = (
+    'names checked in Thinklab-SJTU/Bench2DriveZoo (commit 10a2e5d) and '
+    'equal to VAD\'s: UniADTrack (MVXTwoStageDetector: img_backbone, '
+    'img_neck, pts_bbox_head; UniAD subclasses it) with BEVFormerTrackHead '
+    '(mmcv/models/dense_heads/track_head.py, an mmdet DETRHead: '
+    'positional_encoding = LearnedPositionalEncoding row_embed/col_embed of '
+    'num_feats 128, transformer, bev_embedding nn.Embedding(bev_h * bev_w, '
+    '256)); UniADPerceptionTransformer (mmcv/models/modules/transformer.py) '
+    'has level_embeds (num_feature_levels=4), cams_embeds (num_cams=6), '
+    'can_bus_mlp (Linear 18->128, ReLU, Linear 128->256, ReLU, norm) and '
+    'encoder (BEVFormerEncoder of BEVFormerLayer: attentions.0 '
+    'TemporalSelfAttention num_bev_queue=2, attentions.1 SpatialCross'
+    'Attention.deformable_attention MSDeformableAttention3D + output_proj, '
+    'ffns, norms); the encoder of tiny_track_map_b2d.py and tiny_e2e_b2d.py: '
+    'ResNet-50 out_indices (1, 2, 3), FPN 4 outputs, 3 layers, 100 x 100 '
+    'BEV over [-51.2, 51.2) m, SCA 4 levels x 8 points, full 1600 x 900 '
+    'images padded to 928, BGR std 1, cameras in prepare_B2D.py\'s order; '
+    'the config freezes the whole backbone (frozen_stages=4, '
+    'freeze_img_backbone), so it uses the exported backbone as is')
+_VAD_BASE_B2D_NOTES = (
+    'names checked in Thinklab-SJTU/Bench2DriveZoo (commit 10a2e5d): '
+    'mmcv/models/dense_heads/VAD_head.py and '
+    'mmcv/models/modules/VAD_transformer.py are hustvl/VAD\'s VADHead and '
+    'VADPerceptionTransformer with other import paths, so the names are '
+    'VAD\'s; the encoder is VAD-Base\'s (200 x 200 over VAD\'s range, 6 '
+    'layers, 4 levels, scale 0.8), inputs ImageNet RGB, cameras in '
+    'prepare_B2D.py\'s order (FRONT, FRONT_LEFT, FRONT_RIGHT, BACK, '
+    'BACK_LEFT, BACK_RIGHT), not nuScenes\'')
+
 #: Every downstream target by name.
 TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
     DownstreamTarget(
@@ -123,6 +156,38 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
             point_cloud_range=_NUS_RANGE, img_norm=IMAGENET_RGB,
             img_scale=0.4),
         notes=_GENAD_NOTES),
+    DownstreamTarget(
+        name='uniad-tiny-b2d',
+        repo=_B2DZOO,
+        config='adzoo/uniad/configs/stage1_track_map/tiny_track_map_b2d.py',
+        spec=EncoderSpec(
+            bev_h=100,
+            bev_w=100,
+            num_layers=3,
+            num_levels=4,
+            backbone_out_indices=(1, 2, 3)),
+        inputs=InputContract(
+            point_cloud_range=_UNIAD_B2D_RANGE,
+            img_norm=BGR_STD1,
+            img_scale=1.0,
+            camera_order=B2D_CAMERA_ORDER),
+        notes=_UNIAD_TINY_B2D_NOTES),
+    DownstreamTarget(
+        name='vad-base-b2d',
+        repo=_B2DZOO,
+        config='adzoo/vad/configs/VAD/VAD_base_e2e_b2d.py',
+        spec=EncoderSpec(
+            bev_h=200,
+            bev_w=200,
+            num_layers=6,
+            num_levels=4,
+            backbone_out_indices=(1, 2, 3)),
+        inputs=InputContract(
+            point_cloud_range=_NUS_RANGE,
+            img_norm=IMAGENET_RGB,
+            img_scale=0.8,
+            camera_order=B2D_CAMERA_ORDER),
+        notes=_VAD_BASE_B2D_NOTES),
 ))
 
 
@@ -147,10 +212,12 @@ def target_of(spec: Optional[EncoderSpec]) -> Optional[str]:
 
 
 def closest_target(spec: Optional[EncoderSpec]) -> Optional[str]:
-    """Target with the same BEV size (then the same levels), else None.
+    """Target with the same BEV size (then also the same levels; then the
+    same levels alone), else None.
 
     A damaged checkpoint (a layer removed) still has its BEV size, so it is
-    compared against the target it was meant to be. Targets that share one
+    compared against the target it was meant to be: VAD-Tiny and UniAD-Tiny
+    share 100 x 100 and differ in levels (1 and 4). Targets that share one
     spec (the same encoder under several downstream names) count once, by
     the first of them.
     """
@@ -168,6 +235,12 @@ def closest_target(spec: Optional[EncoderSpec]) -> Optional[str]:
     ]
     if len(same_bev) == 1:
         return same_bev[0]
+    same_both = [
+        n for s, n in firsts.items()
+        if n in same_bev and s.num_levels == spec.num_levels
+    ]
+    if len(same_both) == 1:
+        return same_both[0]
     same_levels = [
         n for s, n in firsts.items() if s.num_levels == spec.num_levels
     ]

@@ -116,6 +116,12 @@ def _plain_value(value):
     return value
 
 
+def _num_mismatched(contract: Mapping, target: str) -> int:
+    """Contract rows of ``contract`` that differ from ``target``'s."""
+    return len(
+        compare_contracts(contract, TARGETS[target].contract())['mismatched'])
+
+
 def _dropped_summary(state_dict: Mapping[str, torch.Tensor]) -> Dict[str, int]:
     """Tensors left out, per module: ``paver_head``, and for VAD-like
     checkpoints ``pts_bbox_head.<child>`` / ``...transformer.<child>``."""
@@ -146,6 +152,7 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
         ExportError: Unknown target, target mismatch, missing/unexpected
             keys, shape mismatches or NaN/inf tensors (all listed).
     """
+    target_given = target
     if target is not None and target not in TARGETS:
         raise ExportError(f'--target {target!r}: expected one of '
                           f'{sorted(TARGETS)}')
@@ -195,6 +202,13 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
     src_meta = ckpt.get('meta') if isinstance(ckpt.get('meta'), dict) else {}
     src_cfg = _source_config(src_meta)
     contract = _pretraining_contract(src_meta, src_cfg, spec)
+    if target_given is None:
+        # Targets sharing this encoder (VAD-Base on nuScenes and on
+        # Bench2Drive) differ in their inputs: take the one whose contract
+        # the pretraining meets best (the first of them on a tie).
+        target = min((n for n, t in TARGETS.items() if t.spec == spec),
+                     key=lambda n: _num_mismatched(contract, n))
+        downstream = TARGETS[target]
     check = compare_contracts(contract, downstream.contract())
     # A plain dict: nothing but str keys and tensors, downstream names.
     out_sd = {downstream.downstream_key(k): copies[k] for k in expected}
@@ -215,7 +229,8 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
         num_levels=spec.num_levels,
         backbone_out_indices=list(spec.backbone_out_indices),
         embed_dims=spec.embed_dims,
-        camera_order=list(CAMERA_ORDER),
+        # The pretraining's (its dataset's) order, else VAD's.
+        camera_order=list(contract.get('camera_order') or CAMERA_ORDER),
         image_normalisation=_image_normalisation(src_meta, src_cfg),
         contract=contract,
         contract_soft=_plain_value(src_meta['contract_soft'] if isinstance(
