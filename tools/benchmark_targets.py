@@ -2,8 +2,12 @@
 
 Measures (median of many repeats after warm-up, milliseconds):
 
-- the evidence map (numba kernel, ``build_evidence_map``) at 100 x 100 and
-  200 x 200;
+- the evidence map (numba kernel, ``build_evidence_map``: classification,
+  local ground and traversal) at 100 x 100 and 200 x 200;
+- a plain exact traversal of the same rays in the same run, interleaved
+  with the kernel call by call: every cast ray of ``classify_returns`` traced
+  in full from the sensor, cell by cell (``_trace_all_plain``, the same map),
+  and the ratio kernel / plain traversal;
 - a straightforward numpy baseline of the same map in the same run: the same
   valid-return and local-ground rules in vectorised numpy, rays marked by
   sampling every half of the smaller cell side (clipped to the grid) instead
@@ -21,7 +25,12 @@ Usage (from the project root)::
 The two grids are the VAD-Tiny and VAD-Base model configs' ``bev_grid``.
 
 Goals (issue 3): evidence map <= 2 ms at 100 x 100 and <= 5 ms at 200 x 200
-on one core, >= 50x the numpy baseline.
+on one core, >= 50x the numpy baseline; (issue 11) the whole kernel no slower
+than the plain traversal of its rays.
+
+Threads: ``NUMBA_NUM_THREADS=1`` and the BLAS variables are set before numpy
+and numba load; the kernels are not ``parallel``, so no numba threading
+layer runs (the header prints the thread count numba reports).
 """
 import os
 
@@ -171,6 +180,35 @@ def numpy_evidence_map(points: np.ndarray,
 
 
 # ------------------------------------------------------------------- timing
+def _summary(wall: list, cpu: list) -> Dict[str, float]:
+    wall_ms, cpu_ms = np.array(wall) * 1e3, np.array(cpu) * 1e3
+    return dict(
+        median=float(np.median(wall_ms)),
+        p10=float(np.percentile(wall_ms, 10)),
+        p90=float(np.percentile(wall_ms, 90)),
+        cpu=float(np.median(cpu_ms)),
+        n=len(wall))
+
+
+def paired_median_ms(fns: Tuple[Callable[[], object], ...], repeats: int,
+                     warmup: int) -> Tuple[Dict[str, float], ...]:
+    """:func:`median_ms` of several calls, interleaved call by call, so a
+    change in the machine's load shifts all of them alike."""
+    for _ in range(warmup):
+        for fn in fns:
+            fn()
+    wall = [[] for _ in fns]
+    cpu = [[] for _ in fns]
+    for _ in range(repeats):
+        for k, fn in enumerate(fns):
+            c0 = time.thread_time()
+            t0 = time.perf_counter()
+            fn()
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.thread_time() - c0)
+    return tuple(_summary(w, c) for w, c in zip(wall, cpu))
+
+
 def median_ms(fn: Callable[[], object], repeats: int,
               warmup: int) -> Dict[str, float]:
     """Wall-clock and thread-CPU milliseconds of ``fn`` (median, p10, p90).
@@ -188,13 +226,7 @@ def median_ms(fn: Callable[[], object], repeats: int,
         fn()
         wall.append(time.perf_counter() - t0)
         cpu.append(time.thread_time() - c0)
-    wall_ms, cpu_ms = np.array(wall) * 1e3, np.array(cpu) * 1e3
-    return dict(
-        median=float(np.median(wall_ms)),
-        p10=float(np.percentile(wall_ms, 10)),
-        p90=float(np.percentile(wall_ms, 90)),
-        cpu=float(np.median(cpu_ms)),
-        n=repeats)
+    return _summary(wall, cpu)
 
 
 _COLD = r'''
@@ -238,6 +270,11 @@ def _fmt(d: Dict[str, float]) -> str:
             f"{d['cpu']:.2f}")
 
 
+def _fraction(a: Dict[str, float], b: Dict[str, float]) -> str:
+    return (f"{a['median'] / b['median']:.2f} / "
+            f"{a['cpu'] / b['cpu']:.2f}")
+
+
 def _ratio(base: Dict[str, float], kernel: Dict[str, float]) -> str:
     return (f"{base['median'] / kernel['median']:.0f}x / "
             f"{base['cpu'] / kernel['cpu']:.0f}x")
@@ -248,13 +285,17 @@ def results_table(rows: list) -> str:
 
     Args:
         rows (list[tuple]): Per grid ``(bev_hw, kernel, baseline, agree,
-            target_step, full_ray_baseline)``; timings are
+            target_step, full_ray_baseline, plain_traversal)``; timings are
             :func:`median_ms` dicts, ``agree`` a share in [0, 1].
     """
     table = [
         ['step'] + [f'{r[0][0]} x {r[0][1]}' for r in rows] + ['goal'],
-        ['evidence map, numba kernel'] + [_fmt(r[1])
-                                          for r in rows] + ['<= 2 / <= 5 ms'],
+        ['evidence map, numba kernel (classification + ground + traversal)'] +
+        [_fmt(r[1]) for r in rows] + ['<= 2 / <= 5 ms'],
+        ['plain exact traversal of the same rays (every ray in full)'] +
+        [_fmt(r[6]) for r in rows] + [''],
+        ['ratio kernel / plain traversal (wall / CPU medians, same run)'] +
+        [_fraction(r[1], r[6]) for r in rows] + ['<= 1'],
         ['numpy sampling baseline, rays clipped to the grid'] +
         [_fmt(r[2]) for r in rows] + [''],
         ['ratio clipped baseline / kernel (wall / CPU medians)'] +
@@ -319,10 +360,22 @@ def main() -> None:
                                                     PaverActionTargets)
     points = LiDARPoints(torch.from_numpy(sweep), points_dim=5)
 
+    from projects.paver.ops.evidence_map import (_trace_all_plain,
+                                                 classify_returns)
     rows = []
     for grid in grids:
-        kernel = median_ms(lambda: build_evidence_map(sweep, grid),
-                           args.repeats, args.warmup)
+        u, v, codes, _ = classify_returns(sweep, grid)
+        (u0, ), (v0, ) = grid.to_cell_units(np.zeros(1), np.zeros(1))
+        kernel, plain = paired_median_ms(
+            (lambda: build_evidence_map(sweep, grid),
+             lambda: _trace_all_plain(u, v, codes, float(u0), float(v0),
+                                      grid.h, grid.w)), args.repeats,
+            args.warmup)
+        if not np.array_equal(
+                build_evidence_map(sweep, grid),
+                _trace_all_plain(u, v, codes, float(u0), float(v0), grid.h,
+                                 grid.w)):
+            raise AssertionError('kernel and plain traversal differ')
         base = median_ms(lambda: numpy_evidence_map(sweep, grid),
                          args.baseline_repeats, 1)
         full = median_ms(
@@ -347,10 +400,12 @@ def main() -> None:
             return results
 
         step = median_ms(target_step, args.repeats, args.warmup)
-        rows.append((grid.bev_hw, kernel, base, agree, step, full))
+        rows.append((grid.bev_hw, kernel, base, agree, step, full, plain))
 
+    import numba
     print(f'# PAVER target benchmark: {len(sweep)} points, single thread '
-          f'({where}), numba threads 1, load average '
+          f'({where}), numba threads {numba.get_num_threads()} (kernels '
+          f'not parallel: no threading layer), load average '
           f'{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores')
     print(f'# {args.repeats} repeats (baseline {args.baseline_repeats}) after '
           f'{args.warmup} warm-up calls; milliseconds: wall median [p10, '
