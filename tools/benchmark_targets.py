@@ -367,10 +367,9 @@ def main() -> None:
         u, v, codes, _ = classify_returns(sweep, grid)
         (u0, ), (v0, ) = grid.to_cell_units(np.zeros(1), np.zeros(1))
         kernel, plain = paired_median_ms(
-            (lambda: build_evidence_map(sweep, grid),
-             lambda: _trace_all_plain(u, v, codes, float(u0), float(v0),
-                                      grid.h, grid.w)), args.repeats,
-            args.warmup)
+            (lambda: build_evidence_map(sweep, grid), lambda: _trace_all_plain(
+                u, v, codes, float(u0), float(v0), grid.h, grid.w)),
+            args.repeats, args.warmup)
         if not np.array_equal(
                 build_evidence_map(sweep, grid),
                 _trace_all_plain(u, v, codes, float(u0), float(v0), grid.h,
