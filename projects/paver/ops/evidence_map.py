@@ -375,25 +375,36 @@ def trace_evidence(u: np.ndarray, v: np.ndarray, codes: np.ndarray,
                       w)
 
 
-@njit(cache=True)
-def _classify(points: np.ndarray, x_min: float, y_min: float, x_max: float,
-              y_max: float, h: int, w: int, ox: float, oy: float,
-              min_range: float, box: Tuple[float, float, float, float],
-              obstacle_height: float, max_height: float, gcell: float,
-              gmargin: float, grows: int, gcols: int, max_slope: float):
+@njit(cache=True, nogil=True)
+def _classify_compact(points: np.ndarray, x_min: float, y_min: float,
+                      x_max: float, y_max: float, h: int, w: int, ox: float,
+                      oy: float, min_range: float, box: Tuple[float, float,
+                                                              float, float],
+                      obstacle_height: float, max_height: float, gcell: float,
+                      gmargin: float, grows: int, gcols: int,
+                      max_slope: float):
+    """The cast returns only: their indices, endpoints in cell units and
+    classes (GROUND / OBSTACLE), in input order, and the ground grid.
+
+    One pass over the points finds the usable returns (finite, beyond
+    ``min_range``, outside the self box) and the lowest z per ground cell;
+    the second pass runs over the usable returns only. No array of the
+    input's length is written but the usable list (measured: the passes
+    and their temporaries were most of the classification time).
+    """
     n = points.shape[0]
     gx_min = x_min - gmargin
     gy_min = y_min - gmargin
     inv_gcell = 1.0 / gcell
     min_r2 = min_range * min_range
-    # Pass 1: valid-return test; lowest z per ground cell. ``gk`` keeps the
-    # flat ground cell of a usable return (-1: not usable). Returns beyond
-    # the ground grid read its nearest border cell but do not shape it: they
-    # cannot be OCCUPIED, their ground only decides whether the ray is cast.
+    # Usable returns and their flat ground cell. Returns beyond the ground
+    # grid read its nearest border cell but do not shape it: they cannot be
+    # OCCUPIED, their ground only decides whether the ray is cast.
+    idx = np.empty(n, dtype=np.int32)
     gk = np.empty(n, dtype=np.int32)
     lowest = np.full(grows * gcols, np.inf)
+    m = 0
     for i in range(n):
-        gk[i] = -1
         x = float(points[i, 0])
         y = float(points[i, 1])
         z = float(points[i, 2])
@@ -411,36 +422,61 @@ def _classify(points: np.ndarray, x_min: float, y_min: float, x_max: float,
         fc = min(max(fc, 0.0), gcols - 1.0)
         fr = min(max(fr, 0.0), grows - 1.0)
         k = int(fr) * gcols + int(fc)
-        gk[i] = k
+        idx[m] = i
+        gk[m] = k
+        m += 1
         if on_grid:
             lowest[k] = min(lowest[k], z)  # branch-free: measured faster
     ground = slope_limited_envelope(
         lowest.reshape(grows, gcols), gcell, max_slope)
     ground_flat = ground.ravel()
-    # Pass 2: height above the local ground -> class; cell units.
-    codes = np.zeros(n, dtype=np.int8)
-    u = np.zeros(n)
-    v = np.zeros(n)
-    for i in range(n):
-        k = gk[i]
-        if k < 0:
-            continue
-        g = ground_flat[k]
+    # Height above the local ground -> class; cell units.
+    keep = np.empty(m, dtype=np.int32)
+    u = np.empty(m)
+    v = np.empty(m)
+    codes = np.empty(m, dtype=np.int8)
+    c = 0
+    for j in range(m):
+        g = ground_flat[gk[j]]
         if g == math.inf:
             # Ground never seen (no usable return on the ground grid): the
             # height is unknown, so the return is no evidence, no ray.
             continue
+        i = idx[j]
         height = float(points[i, 2]) - g
         if height > max_height:
             continue
-        codes[
-            i] = RETURN_OBSTACLE if height > obstacle_height else RETURN_GROUND
-        u[i] = (float(points[i, 0]) - x_min) / (x_max - x_min) * w
-        v[i] = (float(points[i, 1]) - y_min) / (y_max - y_min) * h
+        keep[c] = i
+        codes[c] = (
+            RETURN_OBSTACLE if height > obstacle_height else RETURN_GROUND)
+        u[c] = (float(points[i, 0]) - x_min) / (x_max - x_min) * w
+        v[c] = (float(points[i, 1]) - y_min) / (y_max - y_min) * h
+        c += 1
+    return keep[:c], u[:c], v[:c], codes[:c], ground
+
+
+@njit(cache=True, nogil=True)
+def _classify(points: np.ndarray, x_min: float, y_min: float, x_max: float,
+              y_max: float, h: int, w: int, ox: float, oy: float,
+              min_range: float, box: Tuple[float, float, float, float],
+              obstacle_height: float, max_height: float, gcell: float,
+              gmargin: float, grows: int, gcols: int, max_slope: float):
+    """:func:`_classify_compact` scattered back to one entry per return."""
+    keep, uc, vc, cc, ground = _classify_compact(
+        points, x_min, y_min, x_max, y_max, h, w, ox, oy, min_range, box,
+        obstacle_height, max_height, gcell, gmargin, grows, gcols, max_slope)
+    n = points.shape[0]
+    codes = np.zeros(n, dtype=np.int8)  # RETURN_SKIP
+    u = np.zeros(n)
+    v = np.zeros(n)
+    for j in range(keep.shape[0]):
+        codes[keep[j]] = cc[j]
+        u[keep[j]] = uc[j]
+        v[keep[j]] = vc[j]
     return u, v, codes, ground
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _evidence_fused(points: np.ndarray, x_min: float, y_min: float,
                     x_max: float, y_max: float, h: int, w: int, ox: float,
                     oy: float, u0: float, v0: float, min_range: float,
@@ -448,13 +484,15 @@ def _evidence_fused(points: np.ndarray, x_min: float, y_min: float,
                                float], obstacle_height: float,
                     max_height: float, gcell: float, gmargin: float,
                     grows: int, gcols: int, max_slope: float) -> np.ndarray:
-    """``_classify`` then ``_trace_all`` in one call (same helpers, same
-    expressions, so the same map bit for bit). Classifying every return
-    first and tracing after in a tight loop measured faster than tracing
-    each return as it is classified."""
-    u, v, codes, _ = _classify(points, x_min, y_min, x_max, y_max, h, w, ox,
-                               oy, min_range, box, obstacle_height, max_height,
-                               gcell, gmargin, grows, gcols, max_slope)
+    """:func:`_classify_compact` then :func:`_trace_all` of the cast rays
+    in one call (the same rays and expressions as ``classify_returns`` +
+    ``trace_evidence``, so the same map bit for bit). Classifying every
+    return first and tracing after in a tight loop measured faster than
+    tracing each return as it is classified."""
+    _, u, v, codes, _ = _classify_compact(points, x_min, y_min, x_max, y_max,
+                                          h, w, ox, oy, min_range, box,
+                                          obstacle_height, max_height, gcell,
+                                          gmargin, grows, gcols, max_slope)
     return _trace_all(u, v, codes, u0, v0, h, w)
 
 
