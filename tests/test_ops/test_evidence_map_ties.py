@@ -81,7 +81,7 @@ def stress_rays(grid, origin):
 
 def _kernel_cells(u0, v0, u1, v1, hw):
     grid = np.zeros(hw, np.uint8)
-    _trace_segment(grid, u0, v0, u1, v1, math.inf)
+    _trace_segment(grid, u0, v0, u1, v1, 0.0, math.inf)
     return set(map(tuple, np.argwhere(grid == FREE).tolist()))
 
 
@@ -126,6 +126,47 @@ def test_stress_maps_match_the_exact_reference():
                 trace_evidence(e[:, 0], e[:, 1], codes, origin, hw), ref)
             np.testing.assert_array_equal(
                 _trace_all_plain(e[:, 0], e[:, 1], codes, *origin, *hw), ref)
+
+
+def _cell_distance(origin, cells):
+    """Distance from ``origin`` to the nearest point of each unit cell."""
+    out = []
+    for r, c in cells:
+        dx = max(0.0, c - origin[0], origin[0] - (c + 1.0))
+        dy = max(0.0, r - origin[1], origin[1] - (r + 1.0))
+        out.append(math.hypot(dx, dy))
+    return np.array(out)
+
+
+@pytest.mark.parametrize('radius', [3.5, 10.0, 17.25])
+def test_cut_rays_skip_only_cells_in_the_disk(radius):
+    # The kernel's shortcut: from where the ray leaves a disk around the
+    # sensor (forward, for rays ending outside the grid), or from the end
+    # back to where it enters it. Either way the cells it still marks are
+    # crossed cells, and the ones it leaves out all come closer to the
+    # sensor than the radius (there they are FREE already).
+    hw = (100, 100)
+    grid = GRIDS[hw]
+    for origin in sensor_origins(grid):
+        e = stress_rays(grid, origin)[::4]
+        for u1, v1 in e.tolist():
+            length = math.hypot(u1 - origin[0], v1 - origin[1])
+            if length <= radius:
+                continue
+            ref = crossed_cells_exact(*origin, u1, v1, *hw)
+            for cut in ('forward', 'reverse'):
+                g = np.zeros(hw, np.uint8)
+                if cut == 'forward':
+                    _trace_segment(g, *origin, u1, v1, radius / length,
+                                   math.inf)
+                else:
+                    _trace_segment(g, u1, v1, *origin, 0.0,
+                                   1.0 - radius / length)
+                cells = set(map(tuple, np.argwhere(g == FREE).tolist()))
+                assert cells <= ref, (origin, (u1, v1), cut)
+                left_out = _cell_distance(origin, ref - cells)
+                assert (left_out < radius + 1e-9).all(), (origin, (u1, v1),
+                                                          cut)
 
 
 def test_sub_ulp_near_misses():

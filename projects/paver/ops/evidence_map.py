@@ -85,11 +85,11 @@ _SPLITTER = 134217729.0  # 2**27 + 1: Dekker's split of a float64
 # 2e-14 is ~20x that bound, so the float order is only trusted where it is
 # certain.
 _NEAR = 1.0 + 2.0e-14
-# Pass 1 of ``_trace_all`` traces every ``_SEED_STRIDE``-th in-grid ray in
-# full (with all rays that leave the grid) before the covered disk is
-# measured. 8: at 20k rays the seed rays are ~0.14 deg apart, denser than the
-# cells at the disk's edge on the real sweep; fewer seeds shrink the disk.
-_SEED_STRIDE = 8
+# The stages of ``_trace_all``: every 16th ray, then every 4th, then all.
+# On the real sweep the FREE disk after them has radius 11 and 25 cells at
+# 100 x 100 (25: that of all rays); measured faster than one seed stage of
+# every 4th, 8th or 16th ray.
+_SEED_STRIDES = (16, 4)
 
 
 @njit(cache=True, nogil=True)
@@ -167,8 +167,32 @@ def _axis_start(a0: float, a1: float, n: int):
 
 
 @njit(cache=True, nogil=True)
+def _cell_after_line(a0: float, b0: float, a1: float, b1: float, k: float,
+                     sa: int, sb: int) -> int:
+    """Cell index along ``b`` of the segment just after it crosses the
+    ``a`` line ``k`` (``k`` strictly between ``a0`` and ``a1``), exactly.
+
+    The float crossing ``b0 + (k - a0) * (db / da)`` decides unless it lies
+    within ``1e-9`` (relative) of an integer ``j`` (its error is a few ulps);
+    then the exact sign of ``(k - a0) * db - (j - b0) * da`` says on which
+    side of ``j`` the crossing lies, and on it (through the lattice point)
+    the ray goes on diagonally.
+    """
+    if sb == 0:
+        return int(math.floor(b0))
+    bf = b0 + (k - a0) * ((b1 - b0) / (a1 - a0))
+    j = math.floor(bf + 0.5)
+    if abs(bf - j) > 1e-9 * (1.0 + abs(b0) + abs(bf)):
+        return int(math.floor(bf))
+    side = _exact_cross_sign(a0, b0, a1, b1, k, j) * sa  # sign(b - j)
+    if side > 0 or (side == 0 and sb > 0):
+        return int(j)
+    return int(j) - 1
+
+
+@njit(cache=True, nogil=True)
 def _trace_segment(grid: np.ndarray, u0: float, v0: float, u1: float,
-                   v1: float, t_stop: float) -> None:
+                   v1: float, t_skip: float, t_stop: float) -> None:
     """Set FREE every in-grid cell the segment (u0,v0)->(u1,v1) crosses.
 
     Exact for float64 endpoints (module docstring). The next x and y lines
@@ -182,9 +206,15 @@ def _trace_segment(grid: np.ndarray, u0: float, v0: float, u1: float,
     parameter of a line grows strictly with its index and the certain order
     puts the other axis' stop line later.
 
-    ``t_stop`` also cuts the traversal: no line at a float parameter
-    ``>= t_stop`` is crossed (inf: the whole segment). The caller makes it
-    conservative (the cells beyond it are known FREE).
+    ``t_skip > 0`` starts the traversal late: just after the last line of
+    the major axis at or before the point at ``t_skip`` (its row or column
+    found exactly by :func:`_cell_after_line`); the caller knows every cell
+    before that point FREE, with a margin far above the float error of the
+    jump. 0: from the start.
+
+    ``t_stop`` cuts the traversal early: no line at a float parameter
+    ``>= t_stop`` is crossed (inf: to the end). Again the caller knows the
+    cells beyond it FREE, with a margin.
     """
     h, w = grid.shape
     ix, sx, bx, kx = _axis_start(u0, u1, w)
@@ -199,6 +229,39 @@ def _trace_segment(grid: np.ndarray, u0: float, v0: float, u1: float,
     idv = 1.0 / (v1 - v0) if sy != 0 else 0.0
     tx = (bx - u0) * idu if sx != 0 else math.inf
     ty = (by - v0) * idv if sy != 0 else math.inf
+    if t_skip > 0.0:
+        if abs(u1 - u0) >= abs(v1 - v0):  # jump to an x line
+            k = math.floor(u0 + t_skip * (u1 - u0))
+            if sx < 0:
+                k = math.ceil(u0 + t_skip * (u1 - u0))
+            if (k - bx) * sx >= 0.0:  # at or past the first line
+                if (kx - k) * sx <= 0.0:
+                    return  # every in-grid cell lies before the skip point
+                ix = int(k) if sx > 0 else int(k) - 1
+                bx = k + sx
+                tx = (bx - u0) * idu
+                iy = _cell_after_line(u0, v0, u1, v1, k, sx, sy)
+                if (sy > 0 and iy >= h) or (sy < 0 and iy < 0):
+                    return  # left the grid before the skip point
+                if sy != 0:
+                    by = iy + 1.0 if sy > 0 else float(iy)
+                    ty = (by - v0) * idv
+        else:  # the same along y
+            k = math.floor(v0 + t_skip * (v1 - v0))
+            if sy < 0:
+                k = math.ceil(v0 + t_skip * (v1 - v0))
+            if (k - by) * sy >= 0.0:
+                if (ky - k) * sy <= 0.0:
+                    return
+                iy = int(k) if sy > 0 else int(k) - 1
+                by = k + sy
+                ty = (by - v0) * idv
+                ix = _cell_after_line(v0, u0, v1, u1, k, sy, sx)
+                if (sx > 0 and ix >= w) or (sx < 0 and ix < 0):
+                    return
+                if sx != 0:
+                    bx = ix + 1.0 if sx > 0 else float(ix)
+                    tx = (bx - u0) * idu
     t_end = t_stop
     if sx != 0:
         t_end = min(t_end, (kx - u0) * idu)
@@ -292,9 +355,35 @@ def _trace_all_plain(u: np.ndarray, v: np.ndarray, codes: np.ndarray,
     grid = np.zeros((h, w), dtype=np.uint8)  # UNKNOWN
     for i in range(u.shape[0]):
         if codes[i] != RETURN_SKIP:
-            _trace_segment(grid, u0, v0, u[i], v[i], math.inf)
+            _trace_segment(grid, u0, v0, u[i], v[i], 0.0, math.inf)
     _mark_endpoints(grid, u, v, codes)
     return grid
+
+
+@njit(cache=True, nogil=True)
+def _trace_rest(grid: np.ndarray, u: np.ndarray, v: np.ndarray,
+                codes: np.ndarray, u0: float, v0: float, stride: int,
+                done: int, r: float) -> None:
+    """Trace the rays ``i % stride == 0`` but not ``i % done == 0`` (all
+    rays but those for ``stride = 1``; ``done = 0``: none done yet),
+    skipping each ray's part inside the FREE disk of radius ``r`` around
+    the sensor (see :func:`_trace_all`)."""
+    h, w = grid.shape
+    for i in range(0, u.shape[0], stride):
+        if codes[i] == RETURN_SKIP or (done > 0 and i % done == 0):
+            continue
+        if r <= 0.0:
+            _trace_segment(grid, u0, v0, u[i], v[i], 0.0, math.inf)
+            continue
+        du = u[i] - u0
+        dv = v[i] - v0
+        length = math.sqrt(du * du + dv * dv)
+        if length <= r:
+            continue  # the whole ray lies in the FREE disk
+        if 0.0 <= u[i] < w and 0.0 <= v[i] < h:
+            _trace_segment(grid, u[i], v[i], u0, v0, 0.0, 1.0 - r / length)
+        else:
+            _trace_segment(grid, u0, v0, u[i], v[i], r / length, math.inf)
 
 
 @njit(cache=True, nogil=True)
@@ -303,43 +392,26 @@ def _trace_all(u: np.ndarray, v: np.ndarray, codes: np.ndarray, u0: float,
     """Every ray's crossed cells, then the endpoint marks (module docstring),
     skipping the part of each ray that lies in a disk already all FREE.
 
-    Pass 1 traces the rays that end outside the grid and every
-    ``_SEED_STRIDE``-th other ray in full. Every in-grid cell closer to the
-    sensor than ``r`` (:func:`_free_radius`) is then FREE, so pass 2 traces
-    each remaining ray from its endpoint towards the sensor and stops where
-    it enters that disk (a ray shorter than ``r`` is skipped). A ray crosses
-    the same cells in either direction (the crossing rule is symmetric), and
-    the skipped cells are FREE already, so the map equals the plain
-    traversal's cell for cell; on the real sweep pass 2 skips about
-    two thirds of the steps.
+    In stages (``_SEED_STRIDES``): every 16th ray in full, then every 4th,
+    then the rest. After each stage every in-grid cell closer to the sensor
+    than ``r`` (:func:`_free_radius`) is FREE, so the next stage skips each
+    ray's part inside that disk: a ray shorter than ``r`` entirely; a ray
+    ending in the grid is traced from its endpoint back and stops where it
+    enters the disk (a ray crosses the same cells in either direction: the
+    crossing rule is symmetric); a ray ending outside is traced from where
+    it leaves the disk (:func:`_trace_segment` finds that cell exactly) to
+    where it leaves the grid. The skipped cells are FREE already, so the map
+    equals the plain traversal's cell for cell (tested).
     """
     grid = np.zeros((h, w), dtype=np.uint8)  # UNKNOWN
-    n = u.shape[0]
-    for i in range(n):
-        if codes[i] == RETURN_SKIP:
-            continue
-        if (i % _SEED_STRIDE == 0
-                or not (0.0 <= u[i] < w and 0.0 <= v[i] < h)):
-            _trace_segment(grid, u0, v0, u[i], v[i], math.inf)
-    # Margins far above the float error of the stop test (~1e-15 relative).
-    r = _free_radius(grid, u0, v0) * (1.0 - 1e-9) - 1e-6
-    for i in range(n):
-        if codes[i] == RETURN_SKIP:
-            continue
-        if (i % _SEED_STRIDE == 0
-                or not (0.0 <= u[i] < w and 0.0 <= v[i] < h)):
-            continue
-        du = u[i] - u0
-        dv = v[i] - v0
-        length = math.sqrt(du * du + dv * dv)
-        if r > 0.0:
-            if length <= r:
-                continue  # the whole ray lies in the FREE disk
-            t_stop = 1.0 - r / length
-        else:
-            t_stop = math.inf
-        # Reversed: from the endpoint, so the cut falls at its end.
-        _trace_segment(grid, u[i], v[i], u0, v0, t_stop)
+    r = 0.0
+    done = 0
+    for stride in _SEED_STRIDES:
+        _trace_rest(grid, u, v, codes, u0, v0, stride, done, r)
+        done = stride
+        # Margins far above the float error of the cuts (~1e-13 cells).
+        r = _free_radius(grid, u0, v0) * (1.0 - 1e-9) - 1e-6
+    _trace_rest(grid, u, v, codes, u0, v0, 1, done, r)
     _mark_endpoints(grid, u, v, codes)
     return grid
 
