@@ -1,7 +1,8 @@
 # The README's main job: VAD-Tiny's encoder and the 10K head, pretrained on
-# the built-in demo scene (tools/create_demo_data.py -> data/paver_demo,
-# converted by tools/create_data.py) for one epoch on CPU.
-# 10 keyframes / 1 sample per iteration = 10 iterations; at VAD-Tiny's real
+# the built-in demo (tools/create_demo_data.py -> data/paver_demo, converted
+# by tools/create_data.py) for one epoch on CPU, validated on other scenes.
+# 2 training scenes x 4 keyframes / 1 sample per iteration = 8 iterations;
+# validation: 2 other scenes x 3 keyframes = 6 samples. At VAD-Tiny's real
 # input size (6 x 640 x 384) that is a few minutes on 2 cores.
 _base_ = ['./paver_vad-tiny_4xb4-cosine-20e_nus.py']
 
@@ -40,9 +41,10 @@ param_scheduler = [
         convert_to_iter_based=True),
 ]
 default_hooks = dict(logger=dict(interval=1))
-# Every 10th iteration and validation batch (the base's hook, same grid).
+# Every 4th iteration (twice in the epoch's 8) and every 10th validation
+# batch (the first) (the base's hook, same grid).
 custom_hooks = [
-    dict(hook, interval=10, val_interval=10) for hook in _base_.custom_hooks
+    dict(hook, interval=4, val_interval=10) for hook in _base_.custom_hooks
 ]
 log_processor = dict(window_size=1)
 randomness = dict(seed=0)

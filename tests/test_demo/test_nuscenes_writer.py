@@ -260,11 +260,14 @@ def _road_on_ground(demo: str, meta: dict, frame: dict) -> tuple:
 def test_lidar_ground_follows_the_documented_slope(demo, meta):
     """Road points lie on the meta's ground planes of their scene, and in
     scene 0 the road ahead is higher."""
-    for scene in meta['scenes']:
-        _, on_ground = _road_on_ground(
-            demo, meta, _scene_frames(meta, scene['index'])[0])
-        assert on_ground.mean() > 0.6, scene['name']
+    # Every scene on its own planes (the drawn layouts hold more traffic in
+    # the lane ahead: measured 0.60-0.95 of the road points per frame there;
+    # scene 0's planes give them 0.00-0.60).
+    for frame in meta['frames']:
+        _, on_ground = _road_on_ground(demo, meta, frame)
+        assert on_ground.mean() > 0.5, (frame['scene_name'], frame['frame_idx'])
     road, on_ground = _road_on_ground(demo, meta, meta['frames'][0])
+    assert on_ground.mean() > 0.6
     ground = road[on_ground]
     near = np.median(ground[(ground[:, 1] < 6), 2])
     ahead = np.median(ground[(ground[:, 1] > 12) & (ground[:, 1] < 19), 2])

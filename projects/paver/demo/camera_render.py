@@ -1,4 +1,4 @@
-"""The demo scene's cameras: pinhole images and metric depth, ray-cast.
+"""The demo scenes' cameras: pinhole images and metric depth, ray-cast.
 
 numpy and OpenCV (polygon filling) only.
 """

@@ -1,4 +1,4 @@
-"""The demo scene's LiDAR: an instantaneous 32-beam sweep, ray-cast exactly.
+"""The demo scenes' LiDAR: an instantaneous 32-beam sweep, ray-cast exactly.
 
 numpy only.
 """
