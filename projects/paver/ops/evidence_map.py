@@ -42,11 +42,12 @@ it (:meth:`BEVGrid.to_cell_units`) rounds as it always did, so a tie in
 metres is a tie here only where that conversion is exact (the nuScenes
 sensor origin is: ``(50, 50)`` / ``(100, 100)``).
 
-Speed: most cells near the sensor are crossed by thousands of rays. After a
-seed pass, every in-grid cell closer to the sensor than the nearest non-FREE
-cell is FREE, so the remaining rays are traced from their endpoint inwards
-and stop at that disk (:func:`_trace_all`), the same map as tracing each ray
-in full (:func:`_trace_all_plain`, tested).
+Speed: most cells near the sensor are crossed by thousands of rays. After
+tracing every 16th, then every 4th ray, every in-grid cell closer to the
+sensor than the nearest non-FREE cell is FREE, so the remaining rays skip
+their part inside that disk (:func:`_trace_all`): the same map as tracing
+each ray in full (:func:`_trace_all_plain`, tested), in about 0.7 of its
+time on the real sweep at 100 x 100, classification included.
 
 Marking: all cells start UNKNOWN; every valid ray frees the cells it crosses
 inside the grid (rays leaving the grid included); a ground return also frees

@@ -20,6 +20,10 @@ face, the side of a truck) takes the ground seen next to it plus at most
 ``max_slope`` per metre. ``dist`` is the 8-neighbour chamfer distance
 (orthogonal step ``cell``, diagonal ``cell * sqrt(2)``), computed exactly for
 that metric by two raster passes.
+
+With no usable return on the grid the estimate is ``inf`` everywhere (one
+return makes it finite everywhere): the ground is unknown, and the evidence
+map casts no ray for such returns (they are not evidence).
 """
 import math
 from typing import Tuple

@@ -19,7 +19,9 @@ class ReturnRules:
     sensor in xy and outside ``self_box``; its height is measured above the
     *local* ground (:mod:`~projects.paver.ops.ground_estimate`); above
     ``max_height`` it is dropped, above ``obstacle_height`` it is an
-    obstacle, else ground. Defaults (ours, docs/method.md section 3) and why:
+    obstacle, else ground. Where the local ground is unknown (no usable
+    return on the ground grid) the return is dropped: no ray. Defaults
+    (ours, docs/method.md section 3) and why:
 
     - ``min_range=2.0`` m: on the nuScenes demo sweep 25 % of the points lie
       within 2 m of the sensor (roof and near-zero returns) and none between
