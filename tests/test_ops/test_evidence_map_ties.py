@@ -1,7 +1,9 @@
 """The evidence-map traversal is exact at every tie.
 
-Against the exact rational reference of ``exact_traversal`` (Fractions, the
-definition, not the kernel's arithmetic) on a tie-stress set of more than
+Against the exact rational reference of ``exact_traversal`` (the crossing
+definition in Fractions, computed over one common denominator and checked
+against the plain Fraction form; not the kernel's arithmetic) on a
+tie-stress set of more than
 20,000 rays at the VAD-Tiny and VAD-Base grids, ray by ray, in both
 directions (the kernel traces most rays from their endpoint back), and as
 whole maps through the public ``trace_evidence``. Hand-built cases pin the
@@ -25,6 +27,7 @@ from projects.paver.ops.evidence_map import (FREE, OCCUPIED, RETURN_GROUND,
                                              trace_evidence)
 from projects.paver.structures import BEVGrid
 from tests.test_ops.exact_traversal import (crossed_cells_exact,
+                                            crossed_cells_fraction,
                                             exact_evidence_map)
 
 PCR = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)  # both VAD model configs
@@ -194,6 +197,23 @@ def test_sub_ulp_near_misses():
         tie = crossed_cells_exact(*origin, round(u1), round(v1), *hw)
         side_cells += len(ref - tie) > 0
     assert side_cells > 0  # the set does hold sub-ulp near misses
+
+
+def test_integer_reference_equals_the_fraction_definition():
+    # The fast reference (one common denominator) against the definition
+    # written in Fractions, on a sample of the stress rays both ways and on
+    # random segments.
+    for hw, grid in GRIDS.items():
+        for origin in sensor_origins(grid):
+            for u1, v1 in stress_rays(grid, origin)[::41].tolist():
+                for seg in ((*origin, u1, v1), (u1, v1, *origin)):
+                    assert (crossed_cells_exact(*seg,
+                                                *hw) == crossed_cells_fraction(
+                                                    *seg, *hw)), seg
+    rng = np.random.default_rng(1)
+    for seg in rng.uniform(-20, 120, (300, 4)).tolist():
+        assert (crossed_cells_exact(*seg, 100, 100) == crossed_cells_fraction(
+            *seg, 100, 100)), seg
 
 
 def test_exact_cross_sign_against_fractions():
