@@ -6,13 +6,14 @@ follow from the definition, not from a stepping rule
 (:func:`crossed_cells_fraction`; :func:`crossed_cells_exact` is the same
 rationals over one common denominator, in integers, ~10x faster). A
 segment ``O -> P`` *crosses* a cell when it spends a positive length in
-it. The breakpoints of the segment are the parameters ``t`` of every grid line strictly inside it
-(plus 0 and 1); between two consecutive breakpoints the segment lies in one
-cell, read off at the interval's midpoint with ``floor`` (cells are
-half-open, so a segment along the line ``u = k`` lies in column ``k``).
-Consequences the kernel must match: a segment through a lattice point goes
-diagonally (the two side cells only touch it at a point), and a segment
-ending exactly on a grid line does not enter the cell beyond it.
+it. The breakpoints of the segment are the parameters ``t`` of every grid
+line strictly inside it (plus 0 and 1); between two consecutive
+breakpoints the segment lies in one cell, read off at the interval's
+midpoint with ``floor`` (cells are half-open, so a segment along the line
+``u = k`` lies in column ``k``). Consequences the kernel must match: a
+segment through a lattice point goes diagonally (the two side cells only
+touch it at a point), and a segment ending exactly on a grid line does not
+enter the cell beyond it.
 """
 import math
 from fractions import Fraction
