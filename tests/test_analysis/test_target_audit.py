@@ -346,8 +346,9 @@ def test_seed_changes_the_training_action_noise(demo_scene, tmp_path):
 
     first, again, other = audit('0', 'a'), audit('0', 'b'), audit('1', 'c')
     assert first['num_samples'] == 5
-    assert json.dumps(first, sort_keys=True) == json.dumps(
-        again, sort_keys=True)
+    assert json.dumps(
+        first, sort_keys=True) == json.dumps(
+            again, sort_keys=True)
     assert first['coverage_pct'] != other['coverage_pct']
     # The seed reaches the noise only: the evidence maps are the same.
     assert first['evidence_pct'] == other['evidence_pct']

@@ -10,6 +10,7 @@ import shutil
 import numpy as np
 import pytest
 from pyquaternion import Quaternion
+
 from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES, load_tool
 
 # VAD's nuScenes camera order, stated here independently of the package.

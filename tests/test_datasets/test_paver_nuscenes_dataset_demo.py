@@ -4,9 +4,9 @@ import os.path as osp
 
 import numpy as np
 import pytest
-from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES
 
 from projects.paver.datasets import VAD_CAMERA_ORDER, PaverNuScenesDataset
+from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES
 
 
 def test_poses_calibrations_and_can_speeds(demo_scene):

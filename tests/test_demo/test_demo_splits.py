@@ -49,8 +49,8 @@ def test_scene_bootstrap_resamples_several_scenes(demo_scene):
     assert len(scenes) >= 2
     # Per-scene sums that differ: the interval is an interval, not a point
     # (with one scene every resample is that scene).
-    counts = np.array([sum(i['scene_token'] == s for i in val)
-                       for s in scenes], float)
+    counts = np.array(
+        [sum(i['scene_token'] == s for i in val) for s in scenes], float)
     sums = counts * np.arange(1, len(scenes) + 1)
     out = scene_bootstrap(sums, counts, num_samples=200, seed=0)
     assert out['low'] < out['mean'] < out['high']

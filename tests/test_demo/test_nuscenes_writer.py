@@ -11,10 +11,10 @@ import cv2
 import numpy as np
 import pytest
 from pyquaternion import Quaternion
-from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES, load_tool
 
 from projects.paver.demo.scene_layout import (DEMO_LAYOUT, SceneLayout,
                                               build_world, generate_layout)
+from tests.conftest import DEMO_TRAIN_FRAMES, DEMO_VAL_FRAMES, load_tool
 
 # VAD's nuScenes camera order, stated here independently of the package.
 VAD_CAMERAS = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
@@ -72,10 +72,10 @@ def test_devkit_loads_tables(nusc, meta, demo):
     assert names == ['scene-0061', 'scene-0553', 'scene-0103', 'scene-0916']
     assert set(names[:2]) <= set(splits.mini_train)
     assert set(names[2:]) <= set(splits.mini_val)
-    assert [s['num_frames'] for s in meta['scenes']
-            ] == [*DEMO_TRAIN_FRAMES, *DEMO_VAL_FRAMES]
-    assert meta['num_frames'] == len(meta['frames']) == sum(
-        DEMO_TRAIN_FRAMES + DEMO_VAL_FRAMES)
+    assert [s['num_frames']
+            for s in meta['scenes']] == [*DEMO_TRAIN_FRAMES, *DEMO_VAL_FRAMES]
+    assert meta['num_frames'] == len(
+        meta['frames']) == sum(DEMO_TRAIN_FRAMES + DEMO_VAL_FRAMES)
     assert len({s['log_token'] for s in nusc.scene}) == len(nusc.scene)
     for index, scene in enumerate(nusc.scene):
         assert scene['token'] == meta['scenes'][index]['token']
@@ -88,7 +88,8 @@ def test_devkit_loads_tables(nusc, meta, demo):
             assert set(sample['data']) == {'LIDAR_TOP', *VAD_CAMERAS}
             chain.append(sample)
             token = sample['next']
-        assert [s['token'] for s in chain] == [f['sample_token'] for f in frames]
+        assert [s['token']
+                for s in chain] == [f['sample_token'] for f in frames]
         assert [f['frame_idx'] for f in frames] == list(range(len(frames)))
         assert chain[-1]['token'] == scene['last_sample_token']
         assert np.all(np.diff([s['timestamp'] for s in chain]) == 500000)
@@ -133,8 +134,8 @@ def test_scenes_have_different_layouts(meta):
     scenes = meta['scenes']
     assert len({s['curvature'] for s in scenes}) == len(scenes)
     assert len({json.dumps(s['ground']) for s in scenes}) == len(scenes)
-    assert len({json.dumps(s['scene_to_global']) for s in scenes}) == len(
-        scenes)
+    assert len({json.dumps(s['scene_to_global'])
+                for s in scenes}) == len(scenes)
     for split in ('train', 'val'):
         turns = {
             np.sign(s['curvature'])
@@ -145,8 +146,8 @@ def test_scenes_have_different_layouts(meta):
     assert scenes[0]['curvature'] == DEMO_LAYOUT.curvature
     placements = [
         sorted(
-            round(a['translation'][0], 3)
-            for inst in meta['instances'] if inst['scene_index'] == s['index']
+            round(a['translation'][0], 3) for inst in meta['instances']
+            if inst['scene_index'] == s['index']
             for a in inst['annotations'][:1]) for s in scenes
     ]
     assert all(len(p) > 0 for p in placements)
@@ -265,7 +266,8 @@ def test_lidar_ground_follows_the_documented_slope(demo, meta):
     # scene 0's planes give them 0.00-0.60).
     for frame in meta['frames']:
         _, on_ground = _road_on_ground(demo, meta, frame)
-        assert on_ground.mean() > 0.5, (frame['scene_name'], frame['frame_idx'])
+        assert on_ground.mean() > 0.5, (frame['scene_name'],
+                                        frame['frame_idx'])
     road, on_ground = _road_on_ground(demo, meta, meta['frames'][0])
     assert on_ground.mean() > 0.6
     ground = road[on_ground]
@@ -440,9 +442,10 @@ def test_refuses_a_foreign_folder_and_bad_arguments(tmp_path):
         demo_tool.main(['--out', str(tmp_path), '--quiet'])
     assert os.listdir(tmp_path) == ['notes.txt']
     with pytest.raises(ValueError, match=r'train_frames.*\[2, 40\]'):
-        demo_tool.main(
-            ['--out',
-             str(tmp_path / 'new'), '--train-frames', '4', '1', '--quiet'])
+        demo_tool.main([
+            '--out',
+            str(tmp_path / 'new'), '--train-frames', '4', '1', '--quiet'
+        ])
     with pytest.raises(ValueError, match='val_frames: between 1 and 2'):
         demo_tool.main([
             '--out',
