@@ -77,8 +77,11 @@ def test_kernel_matches_reference_on_random_sweeps(seed):
     e[:n // 4] = np.round(e[:n // 4])
     e[n // 4:n // 2, 0] = np.round(e[n // 4:n // 2, 0] * 2) / 2
     codes = rng.integers(0, 3, n).astype(np.int8)
+    # centre, near a corner, on a lattice point, random, and outside the
+    # grid (lattice-aligned and not): rays then enter it late or never
     for origin in [(hw[1] / 2, hw[0] / 2), (0.3, 1.7), (2.0, 1.0),
-                   tuple(rng.uniform(-5, 45, 2))]:
+                   tuple(rng.uniform(-5, 45, 2)), (-3.5, 7.25),
+                   (hw[1] + 2.0, -2.0), (-1.3, hw[0] + 0.7)]:
         kernel = _trace(e, codes, origin, hw)
         ref = reference_trace(e[:, 0], e[:, 1], codes, origin, hw)
         np.testing.assert_array_equal(kernel, ref)
