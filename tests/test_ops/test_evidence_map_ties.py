@@ -198,7 +198,7 @@ def test_sub_ulp_near_misses():
         # the exact tie ray, for comparison: a near miss frees more
         tie = crossed_cells_exact(*origin, round(u1), round(v1), *hw)
         side_cells += len(ref - tie) > 0
-    assert side_cells > 0  # the set does hold sub-ulp near misses
+    assert side_cells == len(nudged)  # every one is a sub-ulp near miss
 
 
 def test_integer_reference_equals_the_fraction_definition():
