@@ -554,3 +554,12 @@ def test_nuscenes_export_against_vad_b2d_names_the_normalisation(exports, zoo):
     assert rgb['mismatched'] == ['camera_order']
     run = _cli(exports['vad_nus'], zoo[VAD_B2D])
     assert run.returncode == 1 and 'MISMATCH  : img_norm' in run.stdout
+
+
+def test_inspect_names_the_exported_target(exports):
+    """VAD-Base's encoder has two targets; an export shows the one it was
+    made for."""
+    from projects.paver.transfer import inspect_checkpoint
+    assert inspect_checkpoint(exports['vad_b2d'])['target'] == 'vad-base-b2d'
+    assert inspect_checkpoint(exports['vad_nus'])['target'] == 'vad-base'
+    assert inspect_checkpoint(exports['uniad'])['target'] == 'uniad-tiny-b2d'

@@ -54,6 +54,13 @@ def inspect_checkpoint(path: str) -> Dict[str, object]:
                          if is_transferable(k))
     spec = infer_spec(shapes) if shapes else None
     target = closest_target(spec)
+    exported = (ckpt.get('meta') or {}).get('target') if isinstance(
+        ckpt.get('meta'), dict) else None
+    if (target is not None and exported in TARGETS
+            and TARGETS[exported].spec == TARGETS[target].spec):
+        # An export names its target; one encoder may have several
+        # (VAD-Base on nuScenes and on Bench2Drive).
+        target = exported
     problems = None
     if target is not None:
         problems = compare(shapes, expected_keys(TARGETS[target].spec))
