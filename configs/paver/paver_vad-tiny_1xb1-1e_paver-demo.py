@@ -21,8 +21,11 @@ val_dataloader = dict(
         data_root=data_root, ann_file='vad_nuscenes_infos_temporal_val.pkl'))
 test_dataloader = val_dataloader
 
-# 10x the recipe's lr, so that ten iterations visibly lower the loss (measured
-# on the demo: loss 1.45 -> 0.80, val risk BCE 1.01 -> 0.60 against 5e-5).
+# 10x the recipe's lr, so that eight iterations visibly lower the loss
+# (measured on the four-scene demo, tools/run_demo.sh: loss 1.30 -> 0.87 and
+# val risk BCE 0.65 on the other scenes, against 1.30 -> 1.22 and 0.96 with
+# 5e-5; the constant mean-target predictor scores 0.059 there, so eight
+# iterations do not learn the targets, they show the loop runs).
 optim_wrapper = dict(optimizer=dict(lr=5e-4))
 
 max_epochs = 1
