@@ -10,7 +10,6 @@ import argparse
 import logging
 import os
 import os.path as osp
-from typing import Optional
 
 import torch
 from mmengine.config import Config, DictAction
@@ -18,32 +17,44 @@ from mmengine.logging import print_log
 from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
-from projects.paver.engine.backbone_weights import \
-    torchvision_weights_problem
+from projects.paver.engine.backbone_weights import torchvision_weights_problem
 from projects.paver.engine.runner_setup import load_cfg
 
 
 def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser(description='PAVER pretraining')
     parser.add_argument('config', help='config file')
-    parser.add_argument('--work-dir', help='folder for logs and checkpoints '
-                        '(default: work_dirs/<config name>)')
-    parser.add_argument('--amp', action='store_true',
-                        help='automatic mixed precision (CUDA only)')
     parser.add_argument(
-        '--resume', nargs='?', const='auto', default=None,
+        '--work-dir',
+        help='folder for logs and checkpoints '
+        '(default: work_dirs/<config name>)')
+    parser.add_argument(
+        '--amp',
+        action='store_true',
+        help='automatic mixed precision (CUDA only)')
+    parser.add_argument(
+        '--resume',
+        nargs='?',
+        const='auto',
+        default=None,
         help='resume from CKPT, or with no value from the latest checkpoint '
         'in the work dir')
     parser.add_argument(
-        '--auto-scale-lr', action='store_true',
+        '--auto-scale-lr',
+        action='store_true',
         help='scale the lr by the actual total batch size over '
         'auto_scale_lr.base_batch_size')
     parser.add_argument(
-        '--cfg-options', nargs='+', action=DictAction,
+        '--cfg-options',
+        nargs='+',
+        action=DictAction,
         help='override config entries, e.g. train_cfg.max_epochs=2 '
         'train_dataloader.batch_size=1')
-    parser.add_argument('--launcher', choices=['none', 'pytorch', 'slurm', 'mpi'],
-                        default='none', help='job launcher')
+    parser.add_argument(
+        '--launcher',
+        choices=['none', 'pytorch', 'slurm', 'mpi'],
+        default='none',
+        help='job launcher')
     parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
     args = parser.parse_args()
     os.environ.setdefault('LOCAL_RANK', str(args.local_rank))
@@ -58,21 +69,25 @@ def build_cfg(args: argparse.Namespace) -> Config:
             raise SystemExit('--amp needs CUDA: mmengine AmpOptimWrapper does '
                              'not run on CPU')
         if cfg.optim_wrapper.get('type', 'OptimWrapper') == 'AmpOptimWrapper':
-            print_log('AMP is already enabled in the config', logger='current',
-                      level=logging.WARNING)
+            print_log(
+                'AMP is already enabled in the config',
+                logger='current',
+                level=logging.WARNING)
         else:
             cfg.optim_wrapper.type = 'AmpOptimWrapper'
             cfg.optim_wrapper.loss_scale = 'dynamic'
     if args.auto_scale_lr:
         if 'base_batch_size' not in cfg.get('auto_scale_lr', {}):
-            raise SystemExit('--auto-scale-lr needs auto_scale_lr.base_batch_size '
-                             f'in {args.config}')
+            raise SystemExit(
+                '--auto-scale-lr needs auto_scale_lr.base_batch_size '
+                f'in {args.config}')
         cfg.auto_scale_lr.enable = True
     if args.resume == 'auto':
         cfg.resume, cfg.load_from = True, None
     elif args.resume is not None:
         if not osp.isfile(args.resume):
-            raise FileNotFoundError(f'--resume checkpoint not found: {args.resume}')
+            raise FileNotFoundError(
+                f'--resume checkpoint not found: {args.resume}')
         cfg.resume, cfg.load_from = True, args.resume
     return cfg
 
@@ -82,8 +97,9 @@ def main() -> None:
     problem = torchvision_weights_problem(cfg, cfg.filename)  # fail early
     if problem:
         raise SystemExit(problem)
-    runner = (Runner.from_cfg(cfg) if 'runner_type' not in cfg else
-              RUNNERS.build(cfg))
+    runner = (
+        Runner.from_cfg(cfg)
+        if 'runner_type' not in cfg else RUNNERS.build(cfg))
     runner.train()
 
 

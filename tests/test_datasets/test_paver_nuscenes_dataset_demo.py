@@ -30,17 +30,20 @@ def test_poses_calibrations_and_can_speeds(demo_scene):
         assert sample['speed_source'] == 'can_bus'
         assert sample['ego_speed'] == pytest.approx(frame['speed'], abs=1e-5)
         np.testing.assert_allclose(sample['lidar2ego'], lidar2ego, atol=1e-7)
-        np.testing.assert_allclose(sample['ego2global'], frame['ego2global'], atol=1e-7)
+        np.testing.assert_allclose(
+            sample['ego2global'], frame['ego2global'], atol=1e-7)
         assert sample['timestamp'] == pytest.approx(frame['timestamp'] / 1e6)
         for cam_idx, cam in enumerate(VAD_CAMERA_ORDER):
             intrinsic = np.eye(4)
             intrinsic[:3, :3] = meta['calibration'][cam]['camera_intrinsic']
-            expected = intrinsic @ np.linalg.inv(frame['cams'][cam]['sensor2lidar'])
-            np.testing.assert_allclose(sample['lidar2img'][cam_idx], expected,
-                                       rtol=1e-6, atol=1e-6)
+            expected = intrinsic @ np.linalg.inv(
+                frame['cams'][cam]['sensor2lidar'])
+            np.testing.assert_allclose(
+                sample['lidar2img'][cam_idx], expected, rtol=1e-6, atol=1e-6)
             assert sample['img_filename'][cam_idx] == osp.join(
                 demo_scene['root'], frame['cams'][cam]['filename'])
-        assert sample['lidar_path'] == osp.join(demo_scene['root'], frame['lidar_path'])
+        assert sample['lidar_path'] == osp.join(demo_scene['root'],
+                                                frame['lidar_path'])
 
 
 def test_pose_speeds_without_can_bus(demo_scene):

@@ -4,10 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from projects.paver.evaluation.stats import (bce_with_logits,
-                                             binary_auroc, macro_ovr_auroc,
-                                             safe_mean, scene_bootstrap,
-                                             sigmoid)
+from projects.paver.evaluation.stats import (bce_with_logits, binary_auroc,
+                                             macro_ovr_auroc, safe_mean,
+                                             scene_bootstrap, sigmoid)
 
 
 def _bce_by_hand(x: float, y: float) -> float:
@@ -30,8 +29,8 @@ def test_bce_with_logits_matches_definition_and_is_stable():
 
 
 def test_sigmoid_extremes():
-    np.testing.assert_allclose(sigmoid(np.array([-800.0, 0.0, 800.0])),
-                               [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(
+        sigmoid(np.array([-800.0, 0.0, 800.0])), [0.0, 0.5, 1.0])
 
 
 def test_binary_auroc_all_scores_tied_is_one_half():
@@ -82,7 +81,8 @@ def test_scene_bootstrap_contains_point_and_pairs_delta():
     assert out['delta'] == pytest.approx(0.1)
     assert out['delta_low'] == pytest.approx(0.1)
     assert out['delta_high'] == pytest.approx(0.1)
-    again = scene_bootstrap(cur, counts, num_samples=500, seed=3, reference=ref)
+    again = scene_bootstrap(
+        cur, counts, num_samples=500, seed=3, reference=ref)
     assert again == out
 
 

@@ -1,4 +1,5 @@
-"""nuScenes keyframes for PAVER pretraining, from VAD or mmdet3d v1.1 info files."""
+"""nuScenes keyframes for PAVER pretraining, from VAD or mmdet3d v1.1 info
+files."""
 import logging
 import os.path as osp
 from typing import Callable, List, Sequence, Union
@@ -36,6 +37,7 @@ def _speed_problem(value: object, max_speed: float) -> str:
         return f'implausible ({value:g} m/s > max_speed {max_speed:g})'
     return ''
 
+
 _FORMAT_HELP = (
     "expected either VAD's info format, dict(infos=[...], metadata=...) as "
     "written by VAD's or PAVER's tools/create_data.py, or the mmdet3d v1.1 "
@@ -50,8 +52,8 @@ def _rigid(rotation: Union[np.ndarray, Sequence[float]],
     mat = np.eye(4)
     rotation = np.asarray(rotation, dtype=np.float64)
     mat[:3, :3] = (
-        rotation if rotation.shape == (3, 3) else
-        Quaternion(rotation).rotation_matrix)
+        rotation
+        if rotation.shape == (3, 3) else Quaternion(rotation).rotation_matrix)
     mat[:3, 3] = np.asarray(translation, dtype=np.float64)
     return mat
 
@@ -82,7 +84,8 @@ class PaverNuScenesDataset(BaseDataset):
     Keys of a sample (before the pipeline):
 
     - ``token``, ``scene_token`` (str), ``timestamp`` (float, seconds).
-    - ``lidar_path`` (str) and ``lidar_points = dict(lidar_path, num_pts_feats=5)``.
+    - ``lidar_path`` (str) and ``lidar_points = dict(lidar_path,
+      num_pts_feats=5)``.
     - ``images``: ``CAM_* -> dict(img_path, cam2img 3x3, lidar2cam 4x4,
       lidar2img 4x4)`` in VAD's camera order (what mmdet3d's
       ``LoadMultiViewImageFromFiles`` reads), and the same as lists:
@@ -180,8 +183,9 @@ class PaverNuScenesDataset(BaseDataset):
                 self._parse_mmdet3d(info) for info in annotations['data_list']
             ]
         else:
-            found = (sorted(annotations)
-                     if isinstance(annotations, dict) else type(annotations))
+            found = (
+                sorted(annotations)
+                if isinstance(annotations, dict) else type(annotations))
             raise ValueError(f'{self.ann_file}: unknown info format (found '
                              f'{found}); {_FORMAT_HELP}')
         if not samples:
@@ -194,7 +198,8 @@ class PaverNuScenesDataset(BaseDataset):
                 f'{self.ann_file}: {len(fallbacks)} of {len(samples)} '
                 'samples skipped an unusable ego speed, e.g. sample '
                 f"{fallbacks[0]['token']}: {fallbacks[0]['speed_fallback']}",
-                logger='current', level=logging.WARNING)
+                logger='current',
+                level=logging.WARNING)
         return samples
 
     def _resolve(self, path: str) -> str:
@@ -246,12 +251,14 @@ class PaverNuScenesDataset(BaseDataset):
                 ego2global=ego2global,
                 images=images)
         except KeyError as err:
-            raise KeyError(f'{self.ann_file}: VAD info of sample {token} has no '
-                           f'key {err}') from None
+            raise KeyError(
+                f'{self.ann_file}: VAD info of sample {token} has no '
+                f'key {err}') from None
         raw_can = np.asarray(info.get('can_bus', np.zeros(18)), np.float64)
         if raw_can.shape != (18, ):
-            raise ValueError(f'{self.ann_file}: sample {token}: can_bus must have '
-                             f'shape (18,), got {raw_can.shape}')
+            raise ValueError(
+                f'{self.ann_file}: sample {token}: can_bus must have '
+                f'shape (18,), got {raw_can.shape}')
         sample['can_bus'] = self._single_frame_can_bus(ego2global, raw_can)
         # VAD's converter writes zeros where a scene has no CAN record; real
         # CAN data always has gravity in the acceleration.
@@ -283,7 +290,8 @@ class PaverNuScenesDataset(BaseDataset):
             for cam in VAD_CAMERA_ORDER:
                 cam_info = info['images'][cam]
                 images[cam] = self._camera_entry(
-                    osp.join(self.data_prefix.get(cam, ''), cam_info['img_path']),
+                    osp.join(
+                        self.data_prefix.get(cam, ''), cam_info['img_path']),
                     cam_info['cam2img'], _pad44(cam_info['lidar2cam']))
             lidar_path = osp.join(
                 self.data_prefix.get('pts', ''),
@@ -299,9 +307,11 @@ class PaverNuScenesDataset(BaseDataset):
                 ego2global=ego2global,
                 images=images)
         except KeyError as err:
-            raise KeyError(f'{self.ann_file}: mmdet3d info of sample {token} has '
-                           f'no key {err}') from None
-        sample['can_bus'] = self._single_frame_can_bus(ego2global, np.zeros(18))
+            raise KeyError(
+                f'{self.ann_file}: mmdet3d info of sample {token} has '
+                f'no key {err}') from None
+        sample['can_bus'] = self._single_frame_can_bus(ego2global,
+                                                       np.zeros(18))
         sample['_can_speed'] = None
         return sample
 
@@ -311,7 +321,8 @@ class PaverNuScenesDataset(BaseDataset):
         """VAD's can_bus for the only frame of a single-frame queue."""
         can_bus = raw_can.astype(np.float64).copy()
         can_bus[0:3] = 0.0
-        can_bus[3:7] = Quaternion(matrix=ego2global[:3, :3], atol=1e-5).elements
+        can_bus[3:7] = Quaternion(
+            matrix=ego2global[:3, :3], atol=1e-5).elements
         can_bus[16] = np.deg2rad(np.rad2deg(_yaw(ego2global[:3, :3])) % 360.0)
         can_bus[17] = 0.0
         return can_bus
@@ -322,7 +333,8 @@ class PaverNuScenesDataset(BaseDataset):
         by_token = {s['token']: s for s in samples}
         # Without prev/next links (mmdet3d infos), neighbours are the
         # temporally adjacent samples of the same scene.
-        order = sorted(range(len(samples)), key=lambda i: samples[i]['timestamp'])
+        order = sorted(
+            range(len(samples)), key=lambda i: samples[i]['timestamp'])
         for rank, idx in enumerate(order):
             sample = samples[idx]
             can_speed = sample.pop('_can_speed')
@@ -331,16 +343,21 @@ class PaverNuScenesDataset(BaseDataset):
                 key, value = can_speed
                 problem = _speed_problem(value, self.max_speed)
                 if not problem:
-                    sample.update(ego_speed=float(value),
-                                  speed_source='can_bus', speed_fallback='')
+                    sample.update(
+                        ego_speed=float(value),
+                        speed_source='can_bus',
+                        speed_fallback='')
                     continue
                 skipped.append(f'can_bus ({key}) {problem}')
-            neighbours = [by_token.get(sample['prev']), by_token.get(sample['next'])]
+            neighbours = [
+                by_token.get(sample['prev']),
+                by_token.get(sample['next'])
+            ]
             if not (sample['prev'] or sample['next']):
                 neighbours = [
                     samples[order[j]] for j in (rank - 1, rank + 1)
-                    if 0 <= j < len(order)
-                    and samples[order[j]]['scene_token'] == sample['scene_token']
+                    if 0 <= j < len(order) and samples[order[j]]['scene_token']
+                    == sample['scene_token']
                 ]
             speeds = []
             for other in neighbours:
@@ -348,7 +365,8 @@ class PaverNuScenesDataset(BaseDataset):
                     continue
                 dt = abs(other['timestamp'] - sample['timestamp'])
                 if 0 < dt <= self.max_pose_gap:
-                    dxy = other['ego2global'][:2, 3] - sample['ego2global'][:2, 3]
+                    dxy = other['ego2global'][:2, 3] - sample['ego2global'][:2,
+                                                                            3]
                     speeds.append(float(np.linalg.norm(dxy)) / dt)
             pose_speed = float(np.mean(speeds)) if speeds else None
             problem = ('' if pose_speed is None else _speed_problem(
@@ -358,8 +376,8 @@ class PaverNuScenesDataset(BaseDataset):
             else:
                 if problem:
                     skipped.append(f'ego_pose {problem}')
-                sample.update(ego_speed=self.default_speed,
-                              speed_source='default')
+                sample.update(
+                    ego_speed=self.default_speed, speed_source='default')
             sample['speed_fallback'] = '; '.join(skipped)
 
     # ------------------------------------------------------------------ get
@@ -376,19 +394,25 @@ class PaverNuScenesDataset(BaseDataset):
         epoch, idx = split_epoch_index(idx, len(self))
         info = super().get_data_info(idx)
         info['epoch'] = epoch
-        paths = [('LiDAR sweep', info['lidar_path'])] + [
-            (f'{cam} image', cam_info['img_path'])
-            for cam, cam_info in info['images'].items()
-        ]
+        paths = [('LiDAR sweep', info['lidar_path'])
+                 ] + [(f'{cam} image', cam_info['img_path'])
+                      for cam, cam_info in info['images'].items()]
         if self.check_files:
             for what, path in paths:
                 if not osp.isfile(path):
                     raise FileNotFoundError(
                         f'{what} of sample {info["token"]} not found: {path}')
-        info['lidar_points'] = dict(lidar_path=info['lidar_path'], num_pts_feats=5)
+        info['lidar_points'] = dict(
+            lidar_path=info['lidar_path'], num_pts_feats=5)
         info['img_filename'] = [c['img_path'] for c in info['images'].values()]
-        info['cam2img'] = [_pad44(c['cam2img']) for c in info['images'].values()]
-        info['lidar2cam'] = [np.asarray(c['lidar2cam']) for c in info['images'].values()]
-        info['lidar2img'] = [np.asarray(c['lidar2img']) for c in info['images'].values()]
+        info['cam2img'] = [
+            _pad44(c['cam2img']) for c in info['images'].values()
+        ]
+        info['lidar2cam'] = [
+            np.asarray(c['lidar2cam']) for c in info['images'].values()
+        ]
+        info['lidar2img'] = [
+            np.asarray(c['lidar2img']) for c in info['images'].values()
+        ]
         info['num_views'] = len(info['images'])
         return info

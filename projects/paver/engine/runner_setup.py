@@ -1,7 +1,6 @@
 """Config preparation shared by ``tools/train.py`` and ``tools/test.py``."""
-from typing import Optional
-
 import os.path as osp
+from typing import Optional
 
 import torch
 import torch.distributed as dist
@@ -10,8 +9,8 @@ from mmengine.config import Config
 from projects.paver.transfer import allow_runner_checkpoints
 
 
-def load_cfg(config: str, work_dir: Optional[str],
-             cfg_options: Optional[dict], launcher: str) -> Config:
+def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
+             launcher: str) -> Config:
     """A config with the command-line options both entry points share.
 
     Args:

@@ -86,7 +86,8 @@ class PaverMetric(BaseMetric):
         per_horizon (bool): Also report per-horizon metrics.
         collect_device (str): 'cpu' or 'gpu', see ``BaseMetric``.
         prefix (str, optional): Metric name prefix, default ``'paver'``.
-        collect_dir (str, optional): Shared folder for ``collect_device='cpu'``.
+        collect_dir (str, optional): Shared folder for
+            ``collect_device='cpu'``.
     """
 
     default_prefix: Optional[str] = 'paver'
@@ -99,7 +100,8 @@ class PaverMetric(BaseMetric):
                  prefix: Optional[str] = None,
                  collect_dir: Optional[str] = None) -> None:
         super().__init__(
-            collect_device=collect_device, prefix=prefix,
+            collect_device=collect_device,
+            prefix=prefix,
             collect_dir=collect_dir)
         self.unknown_weight = float(unknown_weight)
         self.positive_threshold = float(positive_threshold)
@@ -140,8 +142,9 @@ class PaverMetric(BaseMetric):
             for name in _GT_FIELDS:
                 value = _field(gt, name)
                 if value is None:
-                    raise KeyError(f"PaverMetric: gt_paver of sample {i} lacks "
-                                   f"'{name}'")
+                    raise KeyError(
+                        f"PaverMetric: gt_paver of sample {i} lacks "
+                        f"'{name}'")
                 item[name] = _to_numpy(value)
             item['target_valid'] = item['target_valid'].astype(bool)
             shape = item['target_valid'].shape
@@ -154,8 +157,9 @@ class PaverMetric(BaseMetric):
             for name in _GT_FIELDS[:2]:
                 item[name] = item[name].astype(np.float32)
             mask = _field(gt, 'corridor_mask')
-            item['coverage'] = (float(_to_numpy(mask).astype(bool).mean())
-                                if mask is not None else float('nan'))
+            item['coverage'] = (
+                float(_to_numpy(mask).astype(bool).mean())
+                if mask is not None else float('nan'))
             item['token'] = str(_field(sample, 'token', '') or '')
             item['scene_token'] = str(_field(sample, 'scene_token', '') or '')
             self.results.append(item)
@@ -167,23 +171,24 @@ class PaverMetric(BaseMetric):
         """Metrics over flat entry arrays (all shape (E,))."""
         out: Dict[str, float] = {}
         num_valid = int(valid.sum())
-        out['valid_fraction'] = (num_valid / valid.size
-                                 if valid.size else float('nan'))
+        out['valid_fraction'] = (
+            num_valid / valid.size if valid.size else float('nan'))
         for name, logit, target in (('risk', risk_logit, risk),
                                     ('unknown', unknown_logit, unknown)):
             logit, target = logit[valid], target[valid]
             out[f'{name}_bce'] = safe_mean(bce_with_logits(logit, target))
             target = target.astype(np.float64)
             const = safe_mean(target)
-            out[f'{name}_bce_const'] = safe_mean(-(
-                xlogy(target, const) + xlogy(1 - target, 1 - const)))
-            out[f'{name}_bce_floor'] = safe_mean(-(
-                xlogy(target, target) + xlogy(1 - target, 1 - target)))
+            out[f'{name}_bce_const'] = safe_mean(
+                -(xlogy(target, const) + xlogy(1 - target, 1 - const)))
+            out[f'{name}_bce_floor'] = safe_mean(
+                -(xlogy(target, target) + xlogy(1 - target, 1 - target)))
             out[f'{name}_mae'] = safe_mean(np.abs(sigmoid(logit) - target))
             positive = target > self.positive_threshold
             out[f'{name}_auroc'] = binary_auroc(positive, logit)
             out[f'{name}_pos_fraction'] = safe_mean(positive)
-        out['loss'] = out['risk_bce'] + self.unknown_weight * out['unknown_bce']
+        out['loss'] = (
+            out['risk_bce'] + self.unknown_weight * out['unknown_bce'])
         return out
 
     def compute_metrics(self, results: List[dict]) -> Dict[str, float]:
@@ -196,22 +201,23 @@ class PaverMetric(BaseMetric):
         Returns:
             dict[str, float]: See the class docstring for the keys.
         """
-        results = sorted(results,
-                         key=lambda r: (r['scene_token'], r['token']))
+        results = sorted(results, key=lambda r: (r['scene_token'], r['token']))
         if not results:
             print_log('PaverMetric: no results to evaluate', logger='current')
         # Flatten (S, T) of each sample; S may differ between samples.
         cat = {
-            name: (np.concatenate([r[name].reshape(-1) for r in results])
-                   if results else np.zeros(0))
+            name:
+            (np.concatenate([r[name].reshape(-1)
+                             for r in results]) if results else np.zeros(0))
             for name in _PRED_FIELDS + _GT_FIELDS
         }
         cat['target_valid'] = cat['target_valid'].astype(bool)
-        horizon = (np.concatenate([
-            np.broadcast_to(np.arange(r['target_valid'].shape[1]),
-                            r['target_valid'].shape).reshape(-1)
-            for r in results
-        ]) if results else np.zeros(0, dtype=np.int64))
+        horizon = (
+            np.concatenate([
+                np.broadcast_to(
+                    np.arange(r['target_valid'].shape[1]),
+                    r['target_valid'].shape).reshape(-1) for r in results
+            ]) if results else np.zeros(0, dtype=np.int64))
         args = [cat[n] for n in _PRED_FIELDS + _GT_FIELDS]
 
         metrics = self._entry_metrics(*args)
@@ -223,7 +229,8 @@ class PaverMetric(BaseMetric):
                 target[valid] > self.positive_threshold, horizon[valid])
         metrics['num_samples'] = len(results)
         metrics['num_valid'] = int(cat['target_valid'].sum())
-        coverages = np.array([r['coverage'] for r in results], dtype=np.float64)
+        coverages = np.array([r['coverage'] for r in results],
+                             dtype=np.float64)
         coverages = coverages[np.isfinite(coverages)]
         metrics['coverage'] = safe_mean(coverages)
 
@@ -235,8 +242,8 @@ class PaverMetric(BaseMetric):
         for name in ('risk', 'unknown'):
             aurocs = np.array([m[f'{name}_auroc'] for m in per_horizon])
             scored = np.isfinite(aurocs)
-            metrics[f'{name}_auroc'] = (float(aurocs[scored].mean())
-                                        if scored.any() else float('nan'))
+            metrics[f'{name}_auroc'] = (
+                float(aurocs[scored].mean()) if scored.any() else float('nan'))
             metrics[f'{name}_auroc_horizons'] = int(scored.sum())
             skipped = [f't={t + 1}' for t in np.flatnonzero(~scored)]
             if skipped:
@@ -251,28 +258,29 @@ class PaverMetric(BaseMetric):
         print_log(self._table(rows, metrics, notes), logger='current')
         return metrics
 
-    def _table(self, rows: List[tuple], metrics: Dict[str, float],
+    def _table(self,
+               rows: List[tuple],
+               metrics: Dict[str, float],
                notes: Sequence[str] = ()) -> str:
         """Text table: one row for all entries, one per horizon; each BCE
         beside its constant-predictor baseline and entropy floor."""
-        cols = (('valid %', 'valid_fraction', 100.0),
-                ('risk BCE', 'risk_bce', 1.0),
-                ('const', 'risk_bce_const', 1.0),
-                ('floor', 'risk_bce_floor', 1.0),
-                ('risk AUROC', 'risk_auroc', 1.0),
-                ('unk BCE', 'unknown_bce', 1.0),
-                ('const', 'unknown_bce_const', 1.0),
-                ('floor', 'unknown_bce_floor', 1.0),
-                ('unk AUROC', 'unknown_auroc', 1.0))
+        cols = (('valid %', 'valid_fraction',
+                 100.0), ('risk BCE', 'risk_bce',
+                          1.0), ('const', 'risk_bce_const',
+                                 1.0), ('floor', 'risk_bce_floor', 1.0),
+                ('risk AUROC', 'risk_auroc',
+                 1.0), ('unk BCE', 'unknown_bce',
+                        1.0), ('const', 'unknown_bce_const', 1.0),
+                ('floor', 'unknown_bce_floor', 1.0), ('unk AUROC',
+                                                      'unknown_auroc', 1.0))
         data = [['horizon'] + [c[0] for c in cols]]
         for label, row in rows:
-            data.append([label] + [f'{row[key] * scale:.4f}'
-                                   for _, key, scale in cols])
+            data.append([label] +
+                        [f'{row[key] * scale:.4f}' for _, key, scale in cols])
         table = AsciiTable(data, title='PAVER action-target metrics')
         table.justify_columns = {i: 'right' for i in range(1, len(cols) + 1)}
         lines = [
-            table.table,
-            f"samples {metrics['num_samples']}, valid entries "
+            table.table, f"samples {metrics['num_samples']}, valid entries "
             f"{metrics['num_valid']}, corridor coverage "
             f"{metrics['coverage'] * 100:.2f} % of BEV cells",
             f'AUROC: positives are target > {self.positive_threshold:g}; '

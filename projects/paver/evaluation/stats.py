@@ -93,8 +93,9 @@ def macro_ovr_auroc(labels: np.ndarray, proba: np.ndarray,
     labels = np.asarray(labels).ravel()
     proba = np.asarray(proba, dtype=np.float64)
     if proba.ndim != 2 or proba.shape != (labels.size, len(classes)):
-        raise ValueError(f'macro_ovr_auroc: proba shape {proba.shape}, expected '
-                         f'({labels.size}, {len(classes)})')
+        raise ValueError(
+            f'macro_ovr_auroc: proba shape {proba.shape}, expected '
+            f'({labels.size}, {len(classes)})')
     per_class = {
         int(c): binary_auroc(labels == c, proba[:, j])
         for j, c in enumerate(classes)
@@ -153,8 +154,9 @@ def scene_bootstrap(loss_sums: np.ndarray,
     if reference is not None:
         reference = np.asarray(reference, dtype=np.float64).ravel()
         if reference.shape != counts.shape:
-            raise ValueError(f'scene_bootstrap: reference shape '
-                             f'{reference.shape} != counts shape {counts.shape}')
+            raise ValueError(
+                f'scene_bootstrap: reference shape '
+                f'{reference.shape} != counts shape {counts.shape}')
         out.update(delta=nan, delta_low=nan, delta_high=nan)
     total = counts.sum()
     if loss_sums.size == 0 or total <= 0:

@@ -10,19 +10,19 @@ predictions.
 
 Shapes (S action slots, T steps, H x W BEV grid):
 
-======================  ==============  ========  ==============================
-field                   shape           dtype     meaning
-======================  ==============  ========  ==============================
-``action_states``       (S, T, 4)       float32   ego frame (x, y, psi, v):
-                                                  m, m, rad, m/s
-``action_centers``      (S, T, 2)       float32   LiDAR frame (x, y), m
-``action_headings``     (S, T)          float32   LiDAR-frame yaw, rad
-``risk_target``         (S, T)          float32   occupied share in [0, 1]
-``unknown_target``      (S, T)          float32   unknown share in [0, 1]
-``target_valid``        (S, T)          bool      any lateral query in range
-``corridor_mask``       (H, W)          bool      cells of the in-range queries
-``evidence_map``        (H, W)          uint8     UNKNOWN / FREE / OCCUPIED
-======================  ==============  ========  ==============================
+====================  =========  =======  ===============================
+field                 shape      dtype    meaning
+====================  =========  =======  ===============================
+``action_states``     (S, T, 4)  float32  ego frame (x, y, psi, v):
+                                          m, m, rad, m/s
+``action_centers``    (S, T, 2)  float32  LiDAR frame (x, y), m
+``action_headings``   (S, T)     float32  LiDAR-frame yaw, rad
+``risk_target``       (S, T)     float32  occupied share in [0, 1]
+``unknown_target``    (S, T)     float32  unknown share in [0, 1]
+``target_valid``      (S, T)     bool     any lateral query in range
+``corridor_mask``     (H, W)     bool     cells of the in-range queries
+``evidence_map``      (H, W)     uint8    UNKNOWN / FREE / OCCUPIED
+====================  =========  =======  ===============================
 """
 from typing import Dict, Optional, Sequence
 

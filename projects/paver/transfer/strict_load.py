@@ -19,7 +19,8 @@ class CheckpointMismatchError(RuntimeError):
     """A checkpoint that does not fit the model it is evaluated with."""
 
 
-def check_checkpoint_fits(model: nn.Module, checkpoint: str,
+def check_checkpoint_fits(model: nn.Module,
+                          checkpoint: str,
                           config: str = '') -> Mapping[str, int]:
     """Raise unless ``checkpoint`` holds exactly ``model``'s tensors.
 
@@ -48,11 +49,14 @@ def check_checkpoint_fits(model: nn.Module, checkpoint: str,
         return dict(num_tensors=len(own))
     kind = checkpoint_kind(ckpt, state_dict)
     hint = {
-        'export': ' It is an encoder export (tools/export_encoder.py), which '
+        'export':
+        ' It is an encoder export (tools/export_encoder.py), which '
         'has no PAVER head: evaluate the pretraining checkpoint it was '
         'exported from.',
-        'encoder': ' It holds an encoder without a PAVER head.',
-        'none': ' It holds no PAVER encoder at all.',
+        'encoder':
+        ' It holds an encoder without a PAVER head.',
+        'none':
+        ' It holds no PAVER encoder at all.',
     }.get(kind, '')
     where = f' with {config}' if config else ''
     raise CheckpointMismatchError(

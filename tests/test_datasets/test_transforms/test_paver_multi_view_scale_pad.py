@@ -9,22 +9,29 @@ def _results(num_views=2, hw=(900, 1600)):
     rng = np.random.default_rng(0)
     cam2img = np.array([[1266.4, 0, 816.3], [0, 1266.4, 491.5], [0, 0, 1.0]])
     lidar2cam = np.eye(4)
-    lidar2cam[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]  # LiDAR y forward -> cam z
+    lidar2cam[:3, :3] = [[1, 0, 0], [0, 0, -1],
+                         [0, 1, 0]]  # LiDAR y forward -> cam z
     lidar2cam[:3, 3] = [0.02, -0.33, -0.43]
     return dict(
-        img=[rng.integers(1, 255, (*hw, 3), dtype=np.uint8) for _ in range(num_views)],
+        img=[
+            rng.integers(1, 255, (*hw, 3), dtype=np.uint8)
+            for _ in range(num_views)
+        ],
         cam2img=[cam2img] * num_views,
         lidar2cam=[lidar2cam] * num_views)
 
 
-@pytest.mark.parametrize('scale,expected', [(0.4, (384, 640, 360)), (0.8, (736, 1280, 720))])
+@pytest.mark.parametrize('scale,expected', [(0.4, (384, 640, 360)),
+                                            (0.8, (736, 1280, 720))])
 def test_vad_sizes(scale, expected):
-    out = PaverMultiViewScalePad(scale=scale, size_divisor=32).transform(_results())
+    out = PaverMultiViewScalePad(
+        scale=scale, size_divisor=32).transform(_results())
     padded_h, padded_w, resized_h = expected
     assert [img.shape for img in out['img']] == [(padded_h, padded_w, 3)] * 2
     assert out['img_shape'] == [(padded_h, padded_w)] * 2
     assert out['resize_img_shape'] == [(resized_h, padded_w)] * 2
-    assert all(img[resized_h:].max() == 0 and img[:resized_h].min() > 0 for img in out['img'])
+    assert all(img[resized_h:].max() == 0 and img[:resized_h].min() > 0
+               for img in out['img'])
     assert out['scale_factor'] == scale
 
 

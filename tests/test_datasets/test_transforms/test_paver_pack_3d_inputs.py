@@ -10,13 +10,18 @@ def test_packs_images_targets_and_meta():
     rng = np.random.default_rng(0)
     S, T, H, W = 3, 4, 10, 8
     results = dict(
-        img=[rng.integers(0, 255, (64, 96, 3), dtype=np.uint8) for _ in range(6)],
+        img=[
+            rng.integers(0, 255, (64, 96, 3), dtype=np.uint8) for _ in range(6)
+        ],
         img_shape=[(64, 96)] * 6,
         lidar2img=[np.eye(4)] * 6,
-        can_bus=np.arange(18.0), ego_speed=6.5, speed_source='ego_pose',
-        token='tok', scene_token='scene',
-        bev_grid=dict(point_cloud_range=[-5., -5., -1., 5., 5., 1.],
-                      bev_hw=[H, W]),
+        can_bus=np.arange(18.0),
+        ego_speed=6.5,
+        speed_source='ego_pose',
+        token='tok',
+        scene_token='scene',
+        bev_grid=dict(
+            point_cloud_range=[-5., -5., -1., 5., 5., 1.], bev_hw=[H, W]),
         action_states=rng.normal(size=(S, T, 4)),
         action_centers=rng.normal(size=(S, T, 2)),
         action_headings=rng.normal(size=(S, T)),
@@ -28,7 +33,8 @@ def test_packs_images_targets_and_meta():
     packed = PaverPack3DInputs(keys=('img', )).transform(dict(results))
     img = packed['inputs']['img']
     assert img.shape == (6, 3, 64, 96) and img.dtype == torch.uint8
-    assert torch.equal(img[2].permute(1, 2, 0), torch.from_numpy(results['img'][2]))
+    assert torch.equal(img[2].permute(1, 2, 0),
+                       torch.from_numpy(results['img'][2]))
     sample = packed['data_samples']
     gt = sample.gt_paver
     # One name per tensor: the pipeline key is the gt_paver field.
@@ -36,8 +42,8 @@ def test_packs_images_targets_and_meta():
     for field, dtype in TARGET_FIELDS.items():
         assert gt.get(field).dtype == dtype, field
     assert gt.action_states.shape == (S, T, 4)
-    np.testing.assert_allclose(gt.risk_target.numpy(), results['risk_target'],
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        gt.risk_target.numpy(), results['risk_target'], rtol=1e-6)
     assert torch.equal(gt.target_valid,
                        torch.from_numpy(results['target_valid']))
     assert sample.metainfo['speed_source'] == 'ego_pose'

@@ -27,7 +27,8 @@ class ActionSampler(BaseTransform):
     get independent Gaussian noise; with ``test_mode=True`` there is none.
     Each slot is rolled out from the sample's ego speed with the equations of
     docs/method.md section 2
-    (:func:`~projects.paver.ops.action_rollout.rollout_controls`) and mapped to the LiDAR/BEV frame through ``inv(lidar2ego)``.
+    (:func:`~projects.paver.ops.action_rollout.rollout_controls`) and
+    mapped to the LiDAR/BEV frame through ``inv(lidar2ego)``.
 
     Defaults (ours): S = 12 (4 x 3 families, each once), T = 6 steps of
     0.5 s (VAD's 3 s planning horizon), accelerations (-2, -1, 0, 1) m/s^2
@@ -129,14 +130,15 @@ class ActionSampler(BaseTransform):
         self.max_speed = float(max_speed)
         self.default_speed = (None if default_speed is None else
                               float(default_speed))
-        if self.default_speed is not None and not (
-                0 <= self.default_speed <= self.max_speed):
+        if self.default_speed is not None and not (0 <= self.default_speed <=
+                                                   self.max_speed):
             raise ValueError(f'default_speed must be in [0, {max_speed}] '
                              f'm/s, got {default_speed}')
         self._base_controls = tile_controls(
             control_families(self.accels, self.yaw_rates), self.num_slots)
 
-    def sample_generator(self, token: str,
+    def sample_generator(self,
+                         token: str,
                          epoch: int = 0) -> np.random.Generator:
         """The noise generator of one sample in one epoch (see class
         doc)."""

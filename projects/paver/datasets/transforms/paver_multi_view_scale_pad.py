@@ -52,25 +52,30 @@ class PaverMultiViewScalePad(BaseTransform):
 
     def transform(self, results: dict) -> dict:
         imgs: Sequence[np.ndarray] = results['img']
-        if len(results['cam2img']) != len(imgs) or len(results['lidar2cam']) != len(imgs):
+        if len(results['cam2img']) != len(imgs) or len(
+                results['lidar2cam']) != len(imgs):
             raise ValueError(
-                f'{len(imgs)} images but {len(results["cam2img"])} cam2img and '
+                f'{len(imgs)} images but {len(results["cam2img"])} cam2img '
+                'and '
                 f'{len(results["lidar2cam"])} lidar2cam matrices')
         out_imgs, cam2imgs, lidar2imgs, resized = [], [], [], []
         pixel_scale = np.diag([self.scale, self.scale, 1.0, 1.0])
-        for img, cam2img, lidar2cam in zip(imgs, results['cam2img'], results['lidar2cam']):
+        for img, cam2img, lidar2cam in zip(imgs, results['cam2img'],
+                                           results['lidar2cam']):
             h, w = img.shape[:2]
             new_wh = (int(w * self.scale + 0.5), int(h * self.scale + 0.5))
             img = mmcv.imresize(img, new_wh, interpolation=self.interpolation)
             resized.append(img.shape[:2])
             out_imgs.append(
-                mmcv.impad_to_multiple(img, self.size_divisor, pad_val=self.pad_val))
+                mmcv.impad_to_multiple(
+                    img, self.size_divisor, pad_val=self.pad_val))
             intrinsic = np.eye(4)
             cam2img = np.asarray(cam2img, dtype=np.float64)
             intrinsic[:cam2img.shape[0], :cam2img.shape[1]] = cam2img
             cam2img_scaled = pixel_scale @ intrinsic
             cam2imgs.append(cam2img_scaled)
-            lidar2imgs.append(cam2img_scaled @ np.asarray(lidar2cam, dtype=np.float64))
+            lidar2imgs.append(
+                cam2img_scaled @ np.asarray(lidar2cam, dtype=np.float64))
         results['img'] = out_imgs
         results['cam2img'] = cam2imgs
         results['lidar2img'] = lidar2imgs

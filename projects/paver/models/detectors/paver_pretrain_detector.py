@@ -1,7 +1,6 @@
 """Camera-only pretraining model: images -> BEV features -> PAVER head."""
 from typing import Dict, List, Optional, Sequence, Tuple
 
-import torch
 from mmengine.dist import all_reduce, is_distributed
 from mmengine.structures import BaseDataElement
 from torch import Tensor
@@ -115,9 +114,10 @@ class PaverPretrainDetector(Base3DDetector):
         return bev.permute(0, 2, 1).reshape(bs, channels, head.bev_h,
                                             head.bev_w)
 
-    def _head_forward(self, batch_inputs_dict: Dict[str, Tensor],
-                      batch_data_samples: Sequence
-                      ) -> Tuple[Tensor, Tensor, Dict[str, Tensor]]:
+    def _head_forward(
+        self, batch_inputs_dict: Dict[str,
+                                      Tensor], batch_data_samples: Sequence
+    ) -> Tuple[Tensor, Tensor, Dict[str, Tensor]]:
         metas = [s.metainfo for s in batch_data_samples]
         bev_feats = self.extract_feat(batch_inputs_dict, metas)
         self._check_target_grid(batch_data_samples)
@@ -127,9 +127,10 @@ class PaverPretrainDetector(Base3DDetector):
             raise ValueError(f'PaverPretrainDetector: gt_paver.corridor_mask '
                              f'is {mask_hw}, the encoder grid is '
                              f'{self.bev_grid.bev_hw} (H, W)')
-        risk_logit, unknown_logit = self.paver_head(
-            bev_feats, gt['action_centers'], gt['action_states'],
-            gt['corridor_mask'])
+        risk_logit, unknown_logit = self.paver_head(bev_feats,
+                                                    gt['action_centers'],
+                                                    gt['action_states'],
+                                                    gt['corridor_mask'])
         return risk_logit, unknown_logit, gt
 
     def loss(self, batch_inputs_dict: Dict[str, Tensor],
@@ -190,8 +191,8 @@ class PaverPretrainDetector(Base3DDetector):
         return batch_data_samples
 
     def _forward(self, batch_inputs_dict: Dict[str, Tensor],
-                 batch_data_samples: Sequence, **kwargs
-                 ) -> Tuple[Tensor, Tensor]:
+                 batch_data_samples: Sequence,
+                 **kwargs) -> Tuple[Tensor, Tensor]:
         """Raw head outputs ``(risk_logit, unknown_logit)``, each (B, S, T)."""
         risk_logit, unknown_logit, _ = self._head_forward(
             batch_inputs_dict, batch_data_samples)
