@@ -14,6 +14,14 @@ import numpy as np
 
 GridLike = Union['BEVGrid', Mapping[str, Any]]
 
+#: The downstream models' BEV ranges (LiDAR frame, metres), stated here once
+#: for the transfer targets; configs state their own grid.
+#: hustvl/VAD (Tiny, Base), GenAD and Bench2DriveZoo's VAD: x [-15, 15),
+#: y [-30, 30), z [-2, 2).
+VAD_POINT_CLOUD_RANGE = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+#: Bench2DriveZoo's UniAD: x, y [-51.2, 51.2), z [-5, 3).
+UNIAD_B2D_POINT_CLOUD_RANGE = (-51.2, -51.2, -5.0, 51.2, 51.2, 3.0)
+
 
 class BEVGrid:
     """A BEV grid over a LiDAR-frame range.
@@ -54,8 +62,8 @@ class BEVGrid:
         =..., bev_hw=...)``."""
         if isinstance(grid, BEVGrid):
             return grid
-        if not isinstance(grid, Mapping) or set(grid) != {
-                'point_cloud_range', 'bev_hw'}:
+        if not isinstance(
+                grid, Mapping) or set(grid) != {'point_cloud_range', 'bev_hw'}:
             raise ValueError('BEVGrid.build: expected a BEVGrid or dict('
                              'point_cloud_range=..., bev_hw=...), got '
                              f'{grid!r}')
@@ -63,8 +71,9 @@ class BEVGrid:
 
     def to_dict(self) -> Dict[str, list]:
         """The config form, ``dict(point_cloud_range=[6], bev_hw=[H, W])``."""
-        return dict(point_cloud_range=list(self.point_cloud_range),
-                    bev_hw=list(self.bev_hw))
+        return dict(
+            point_cloud_range=list(self.point_cloud_range),
+            bev_hw=list(self.bev_hw))
 
     # ----------------------------------------------------------- geometry
     @property
@@ -121,9 +130,9 @@ class BEVGrid:
         return ((x - self.x_min) / self.size_x * self.w,
                 (y - self.y_min) / self.size_y * self.h)
 
-    def cell_indices(self, x: np.ndarray,
-                     y: np.ndarray) -> Tuple[np.ndarray, np.ndarray,
-                                             np.ndarray]:
+    def cell_indices(
+            self, x: np.ndarray,
+            y: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The cell holding each point, from :meth:`to_cell_units`.
 
         The in-range test is made on the cell units (``0 <= u < W``,
@@ -193,7 +202,9 @@ class BEVGrid:
                          f'{other.point_cloud_range}')
         return diffs
 
-    def check_equal(self, other: GridLike, what: str = 'grid',
+    def check_equal(self,
+                    other: GridLike,
+                    what: str = 'grid',
                     other_what: Optional[str] = None) -> None:
         """Raise ``ValueError`` naming ``what`` / ``other_what`` and every
         differing value unless the grids are equal."""

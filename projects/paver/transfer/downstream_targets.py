@@ -14,6 +14,8 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Dict, Optional, Tuple
 
+from ..structures.bev_grid import (UNIAD_B2D_POINT_CLOUD_RANGE,
+                                   VAD_POINT_CLOUD_RANGE)
 from ..structures.conventions import B2D_CAMERA_ORDER
 from .contract import BGR_STD1, IMAGENET_RGB, InputContract, contract_table
 from .encoder_spec import EncoderSpec, Shape, expected_keys
@@ -62,8 +64,7 @@ class DownstreamTarget:
                            for k, s in expected_keys(self.spec).items())
 
 
-# x [-15, 15), y [-30, 30), z [-2, 2): VAD's and GenAD's nuScenes configs.
-_NUS_RANGE = (-15.0, -30.0, -2.0, 15.0, 30.0, 2.0)
+_NUS_RANGE = VAD_POINT_CLOUD_RANGE
 _VAD_NOTES = ("names and shapes are hustvl/VAD's (VADHead + VADPerception"
               "Transformer), which PAVER's state dict uses as is; the "
               'config at HEAD normalises ImageNet RGB, while VAD\'s '
@@ -80,8 +81,7 @@ _GENAD_NOTES = (
     'deformable_attention MSDeformableAttention3D + output_proj, ffns, '
     'norms); the encoder is VAD-Tiny\'s, inputs ImageNet RGB')
 
-# x, y [-51.2, 51.2), z [-5, 3): Bench2DriveZoo's UniAD configs.
-_UNIAD_B2D_RANGE = (-51.2, -51.2, -5.0, 51.2, 51.2, 3.0)
+_UNIAD_B2D_RANGE = UNIAD_B2D_POINT_CLOUD_RANGE
 _B2DZOO = 'Thinklab-SJTU/Bench2DriveZoo'
 _UNIAD_TINY_B2D_NOTES = (
     'names checked in Thinklab-SJTU/Bench2DriveZoo (commit 10a2e5d) and '
