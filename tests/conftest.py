@@ -17,7 +17,6 @@ NUSCENES_DEMO_DIR = os.environ.get(
     osp.join(PROJECT_ROOT, '..', 'shared', 'data', 'nuscenes_demo'))
 NUSCENES_DEMO_INFO = 'n015-2018-07-24-11-22-45+0800.pkl'
 
-
 #: The subpackages that register PAVER's modules, as the configs'
 #: ``custom_imports`` name them (the package root registers nothing).
 REGISTERING_SUBPACKAGES = ('projects.paver.datasets', 'projects.paver.models',

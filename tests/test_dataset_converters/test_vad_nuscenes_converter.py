@@ -309,8 +309,8 @@ def test_official_split_without_official_scenes(demo, tmp_path):
     assert not os.listdir(out)
     train, val = _convert(str(root), str(out), '--no-can-bus')
     assert train['metadata']['split'] == 'all'
-    assert [i['token'] for i in train['infos']
-            ] == [i['token'] for i in val['infos']]
+    assert [i['token']
+            for i in train['infos']] == [i['token'] for i in val['infos']]
 
 
 def test_demo_map_is_required(demo, tmp_path):

@@ -16,7 +16,10 @@ def test_save_checkpoint_goes_through_the_atomic_backend(tmp_path):
     backend = get_file_backend(str(tmp_path), backend_args=BACKEND_ARGS)
     assert isinstance(backend, module.PaverAtomicLocalBackend)
     path = str(tmp_path / 'sub' / 'iter_2.pth')
-    save_checkpoint({'state_dict': {'w': torch.arange(3.)}}, path,
+    save_checkpoint({'state_dict': {
+        'w': torch.arange(3.)
+    }},
+                    path,
                     backend_args=BACKEND_ARGS)
     assert torch.equal(torch.load(path)['state_dict']['w'], torch.arange(3.))
     backend.put_text('iter_2.pth', str(tmp_path / 'last_checkpoint'))
@@ -40,6 +43,7 @@ def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
 
 def test_runtime_config_selects_it():
     from mmengine.config import Config
+
     from tests.conftest import PROJECT_ROOT
     cfg = Config.fromfile(
         os.path.join(PROJECT_ROOT, 'configs', 'paver', '_base_',

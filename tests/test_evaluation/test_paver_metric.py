@@ -18,15 +18,24 @@ def _bce(x: float, y: float) -> float:
     return -(y * math.log(p) + (1 - y) * math.log(1 - p))
 
 
-def _sample(risk_logit, risk, valid, unknown_logit=None, unknown=None,
-            corridor=None, token='a', scene='s0', as_dict=True):
+def _sample(risk_logit,
+            risk,
+            valid,
+            unknown_logit=None,
+            unknown=None,
+            corridor=None,
+            token='a',
+            scene='s0',
+            as_dict=True):
     t = lambda v, dt=torch.float32: torch.tensor(v, dtype=dt)  # noqa: E731
     unknown_logit = risk_logit if unknown_logit is None else unknown_logit
     unknown = risk if unknown is None else unknown
-    pred = BaseDataElement(risk_logit=t(risk_logit),
-                           unknown_logit=t(unknown_logit))
-    gt = BaseDataElement(risk_target=t(risk), unknown_target=t(unknown),
-                         target_valid=t(valid, torch.bool))
+    pred = BaseDataElement(
+        risk_logit=t(risk_logit), unknown_logit=t(unknown_logit))
+    gt = BaseDataElement(
+        risk_target=t(risk),
+        unknown_target=t(unknown),
+        target_valid=t(valid, torch.bool))
     if corridor is not None:
         gt.corridor_mask = t(corridor, torch.bool)
     sample = BaseDataElement(metainfo=dict(token=token, scene_token=scene))
@@ -41,12 +50,16 @@ def _fixed_samples():
                 [[True, True], [True, False]],
                 unknown_logit=[[0., -1.], [0., 5.]],
                 unknown=[[.5, 0.], [1., NAN]],
-                corridor=[[1, 1], [0, 0]], token='a', scene='s0')
+                corridor=[[1, 1], [0, 0]],
+                token='a',
+                scene='s0')
     b = _sample([[1., 0.], [3., 3.]], [[0., 0.], [1., .25]],
                 [[True, True], [True, True]],
                 unknown_logit=[[0., 0.], [0., 0.]],
                 unknown=[[0., 0.], [0., 1.]],
-                corridor=[[0, 1], [0, 0]], token='b', scene='s1',
+                corridor=[[0, 1], [0, 0]],
+                token='b',
+                scene='s1',
                 as_dict=False)
     return [a, b]
 
@@ -87,9 +100,12 @@ def test_metric_hand_computed():
     # entropy floor of the soft targets, over the same 7 entries.
     ys = np.array([y for _, y in risk])
     mean_y = ys.mean()
-    assert m['paver/risk_bce_const'] == pytest.approx(np.mean(
-        [-(y * math.log(mean_y) + (1 - y) * math.log(1 - mean_y))
-         for y in ys]), rel=1e-9)
+    assert m['paver/risk_bce_const'] == pytest.approx(
+        np.mean([
+            -(y * math.log(mean_y) + (1 - y) * math.log(1 - mean_y))
+            for y in ys
+        ]),
+        rel=1e-9)
     h = lambda p: -(p * math.log(p) + (1 - p) * math.log(1 - p))  # noqa
     assert m['paver/risk_bce_floor'] == pytest.approx(
         (h(.5) + h(.25)) / 7, rel=1e-9)
@@ -106,8 +122,9 @@ def test_metric_hand_computed():
 
 
 def test_metric_no_valid_entry_gives_documented_nans():
-    samples = [_sample([[0., 1.]], [[NAN, NAN]], [[False, False]],
-                       corridor=[[0, 0]])]
+    samples = [
+        _sample([[0., 1.]], [[NAN, NAN]], [[False, False]], corridor=[[0, 0]])
+    ]
     m = _evaluate(samples)
     assert m['paver/valid_fraction'] == 0.0
     assert m['paver/num_valid'] == 0
@@ -143,12 +160,14 @@ def test_metric_takes_targets_from_batch_or_prediction():
     out = sample.to_dict()
     gt = out.pop('gt_paver')
     metric = PaverMetric()
-    metric.process({'data_samples': [BaseDataElement(gt_paver=BaseDataElement(
-        **gt))]}, [out])
+    metric.process(
+        {'data_samples': [BaseDataElement(gt_paver=BaseDataElement(**gt))]},
+        [out])
     assert metric.evaluate(1) == pytest.approx(ref, nan_ok=True)
-    out['pred_paver'].update(risk_target=gt['risk_target'],
-                             unknown_target=gt['unknown_target'],
-                             target_valid=gt['target_valid'])
+    out['pred_paver'].update(
+        risk_target=gt['risk_target'],
+        unknown_target=gt['unknown_target'],
+        target_valid=gt['target_valid'])
     from_pred = _evaluate([out])
     assert math.isnan(from_pred.pop('paver/coverage'))  # no corridor there
     ref.pop('paver/coverage')
@@ -160,8 +179,10 @@ def test_metric_errors_name_the_field():
     bad = dict(sample, pred_paver=dict(risk_logit=torch.zeros(3, 2)))
     with pytest.raises(KeyError, match='unknown_logit'):
         PaverMetric().process({}, [bad])
-    bad = dict(sample, pred_paver=dict(risk_logit=torch.zeros(3, 2),
-                                       unknown_logit=torch.zeros(2, 2)))
+    bad = dict(
+        sample,
+        pred_paver=dict(
+            risk_logit=torch.zeros(3, 2), unknown_logit=torch.zeros(2, 2)))
     with pytest.raises(ValueError, match=r"'risk_logit' has shape \(3, 2\)"):
         PaverMetric().process({}, [bad])
     with pytest.raises(KeyError, match='pred_paver'):
@@ -175,21 +196,28 @@ def _random_samples(num: int, seed: int = 0):
     for i in range(num):
         valid = rng.random((3, 4)) > 0.3
         risk = np.where(valid, rng.random((3, 4)).round(1), NAN)
-        out.append(_sample(rng.normal(size=(3, 4)).tolist(), risk.tolist(),
-                           valid.tolist(),
-                           unknown_logit=rng.normal(size=(3, 4)).tolist(),
-                           unknown=np.where(valid, rng.random((3, 4)) > .5,
-                                            NAN).tolist(),
-                           corridor=(rng.random((4, 4)) > .7).tolist(),
-                           token=f't{i:02d}', scene=f's{i % 3}'))
+        out.append(
+            _sample(
+                rng.normal(size=(3, 4)).tolist(),
+                risk.tolist(),
+                valid.tolist(),
+                unknown_logit=rng.normal(size=(3, 4)).tolist(),
+                unknown=np.where(valid,
+                                 rng.random((3, 4)) > .5, NAN).tolist(),
+                corridor=(rng.random((4, 4)) > .7).tolist(),
+                token=f't{i:02d}',
+                scene=f's{i % 3}'))
     return out
 
 
 def _dist_worker(rank: int, world_size: int, port: int, num: int,
                  collect_dir: str, out_file: str) -> None:
     import torch.distributed as dist
-    dist.init_process_group('gloo', init_method=f'tcp://127.0.0.1:{port}',
-                            rank=rank, world_size=world_size)
+    dist.init_process_group(
+        'gloo',
+        init_method=f'tcp://127.0.0.1:{port}',
+        rank=rank,
+        world_size=world_size)
     try:
         samples = _random_samples(num)
         metric = PaverMetric(collect_dir=collect_dir)
@@ -219,8 +247,10 @@ def test_metric_one_vs_two_gloo_processes(tmp_path):
     single = _evaluate(_random_samples(num))
     out_file = str(tmp_path / 'dist.pkl')
     torch.multiprocessing.spawn(
-        _dist_worker, args=(2, _free_port(), num, str(tmp_path / 'collect'),
-                            out_file), nprocs=2, join=True)
+        _dist_worker,
+        args=(2, _free_port(), num, str(tmp_path / 'collect'), out_file),
+        nprocs=2,
+        join=True)
     with open(out_file, 'rb') as f:
         dist_result = pickle.load(f)
     assert sorted(dist_result) == sorted(single)
@@ -238,8 +268,10 @@ def test_metric_auroc_skips_one_class_horizons_and_says_so(monkeypatch):
     monkeypatch.setattr(module, 'print_log',
                         lambda msg, **kwargs: logged.append(msg))
     # Column 0 holds both classes, column 1 only negatives.
-    samples = [_sample([[2., 0.], [-1., 1.]], [[1., 0.], [0., 0.]],
-                       [[True, True], [True, True]])]
+    samples = [
+        _sample([[2., 0.], [-1., 1.]], [[1., 0.], [0., 0.]],
+                [[True, True], [True, True]])
+    ]
     m = _evaluate(samples)
     assert m['paver/risk_auroc_horizons'] == 1
     assert m['paver/risk_auroc'] == m['paver/risk_auroc_t1'] == 1.0

@@ -18,7 +18,8 @@ BASE_CFG = osp.join(PROJECT_ROOT, 'configs', 'paver', '_base_', 'models',
 CAM_YAWS_DEG = (90., 35., 145., 270., 215., 325.)
 
 
-def make_rig(img_hw: Tuple[int, int], fov_deg: float = 70.,
+def make_rig(img_hw: Tuple[int, int],
+             fov_deg: float = 70.,
              height: float = 0.0) -> np.ndarray:
     """lidar2img (6, 4, 4) of pinhole cameras at ``(0, 0, height)``.
 
@@ -26,8 +27,9 @@ def make_rig(img_hw: Tuple[int, int], fov_deg: float = 70.,
     """
     h, w = img_hw
     f = (w / 2) / np.tan(np.deg2rad(fov_deg) / 2)
-    cam2img = np.array([[f, 0, w / 2, 0], [0, f, h / 2, 0], [0, 0, 1, 0],
-                        [0, 0, 0, 1]], dtype=np.float64)
+    cam2img = np.array(
+        [[f, 0, w / 2, 0], [0, f, h / 2, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+        dtype=np.float64)
     mats = []
     for yaw in np.deg2rad(CAM_YAWS_DEG):
         fwd = np.array([np.cos(yaw), np.sin(yaw), 0.])
@@ -46,7 +48,9 @@ def make_metas() -> Callable[..., List[dict]]:
     """``make_metas(bs, img_hw, can_bus=None, fovs=None)`` -> list of
     metainfo dicts (lidar2img, img_shape per camera, can_bus (18,))."""
 
-    def _make(bs: int, img_hw: Tuple[int, int], can_bus=None,
+    def _make(bs: int,
+              img_hw: Tuple[int, int],
+              can_bus=None,
               fovs=None) -> List[dict]:
         metas = []
         for b in range(bs):
@@ -71,8 +75,8 @@ def small_model_cfg() -> dict:
     cfg = copy.deepcopy(Config.fromfile(TINY_CFG).model.to_dict())
     cfg['img_backbone'].update(depth=18)
     cfg['img_neck'].update(in_channels=[512])
-    grid = dict(point_cloud_range=[-15., -30., -2., 15., 30., 2.],
-                bev_hw=(20, 20))
+    grid = dict(
+        point_cloud_range=[-15., -30., -2., 15., 30., 2.], bev_hw=(20, 20))
     head = cfg['pts_bbox_head']
     head['bev_grid'] = grid
     # The encoder fills these from its grid.

@@ -23,13 +23,13 @@ def test_cell_size_centres_and_extent_follow_vad_convention():
 
 def test_cell_units_and_grid_sample_coordinates():
     grid = BEVGrid([-10., -20., -1., 10., 20., 3.], (50, 40))
-    u, v = grid.to_cell_units(np.array([-10., 0., 9.75]),
-                              np.array([-20., 0., 19.6]))
+    u, v = grid.to_cell_units(
+        np.array([-10., 0., 9.75]), np.array([-20., 0., 19.6]))
     np.testing.assert_allclose(u, [0., 20., 39.5])
     np.testing.assert_allclose(v, [0., 25., 49.5])
     # grid_sample: the outer edges are -1 and 1; works on tensors too.
-    gx, gy = grid.to_grid_sample(torch.tensor([-10., 10., 0.]),
-                                 torch.tensor([-20., 20., 0.]))
+    gx, gy = grid.to_grid_sample(
+        torch.tensor([-10., 10., 0.]), torch.tensor([-20., 20., 0.]))
     assert isinstance(gx, torch.Tensor)
     torch.testing.assert_close(gx, torch.tensor([-1., 1., 0.]))
     torch.testing.assert_close(gy, torch.tensor([-1., 1., 0.]))
@@ -44,8 +44,8 @@ def test_cell_units_and_grid_sample_coordinates():
 
 def test_contains_is_half_open():
     grid = BEVGrid(*VAD)
-    inside = grid.contains(np.array([-15., 14.999, 15., 0.]),
-                           np.array([-30., 29.999, 0., 30.]))
+    inside = grid.contains(
+        np.array([-15., 14.999, 15., 0.]), np.array([-30., 29.999, 0., 30.]))
     np.testing.assert_array_equal(inside, [True, True, False, False])
 
 
@@ -71,10 +71,13 @@ def test_build_compare_and_round_trip():
     assert uniad != grid and hash(BEVGrid(*VAD)) == hash(grid)
     diffs = grid.differences(uniad)
     assert len(diffs) == 1 and diffs[0].startswith('point_cloud_range')
-    with pytest.raises(ValueError, match=r'encoder vs targets: bev_hw '
-                       r'\(100, 100\) != \(200, 200\)'):
-        grid.check_equal(dict(point_cloud_range=VAD[0], bev_hw=(200, 200)),
-                         'encoder', 'targets')
+    with pytest.raises(
+            ValueError,
+            match=r'encoder vs targets: bev_hw '
+            r'\(100, 100\) != \(200, 200\)'):
+        grid.check_equal(
+            dict(point_cloud_range=VAD[0], bev_hw=(200, 200)), 'encoder',
+            'targets')
     grid.check_equal(BEVGrid(*VAD))  # equal: no error
 
 

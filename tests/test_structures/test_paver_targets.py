@@ -30,26 +30,27 @@ def test_stacks_to_batches_with_the_table_dtypes():
     for field, value in out.items():
         assert value.dtype == TARGET_FIELDS[field], field
     # Values are the samples' own, in order (float64 states cast to 32).
-    torch.testing.assert_close(
-        out['risk_target'][1], samples[1].gt_paver.risk_target)
-    torch.testing.assert_close(
-        out['action_states'][0],
-        samples[0].gt_paver.action_states.float())
+    torch.testing.assert_close(out['risk_target'][1],
+                               samples[1].gt_paver.risk_target)
+    torch.testing.assert_close(out['action_states'][0],
+                               samples[0].gt_paver.action_states.float())
     assert out['target_valid'].all()
 
 
 def test_errors_name_sample_and_field():
     samples = [_sample(), _sample()]
     del samples[1].gt_paver.risk_target
-    with pytest.raises(KeyError, match='data sample 1 has no '
-                       'gt_paver.risk_target'):
+    with pytest.raises(
+            KeyError, match='data sample 1 has no '
+            'gt_paver.risk_target'):
         stack_targets(samples)
     with pytest.raises(KeyError, match='no gt_paver'):
         stack_targets([BaseDataElement()])
     with pytest.raises(KeyError, match="unknown fields \\['risk'\\]"):
         stack_targets([_sample()], fields=('risk', ))
-    with pytest.raises(ValueError, match='gt_paver.corridor_mask shapes '
-                       'differ'):
+    with pytest.raises(
+            ValueError, match='gt_paver.corridor_mask shapes '
+            'differ'):
         stack_targets([_sample(hw=(5, 6)), _sample(hw=(6, 5))])
     with pytest.raises(ValueError, match='empty batch'):
         stack_targets([])

@@ -17,7 +17,10 @@ def _digest(tensor) -> str:
 @HOOKS.register_module()
 class PaverBatchRecorderHook(Hook):
 
-    def after_train_iter(self, runner, batch_idx, data_batch=None,
+    def after_train_iter(self,
+                         runner,
+                         batch_idx,
+                         data_batch=None,
                          outputs=None) -> None:
         samples = data_batch['data_samples']
         record = dict(

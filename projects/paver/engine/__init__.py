@@ -7,6 +7,5 @@ from .runner import PaverEpochBasedTrainLoop  # noqa: F401
 
 __all__ = [
     'PaverAtomicLocalBackend', 'PaverEpochBasedTrainLoop',
-    'PaverVisualizationHook',
-    'allow_runner_checkpoints'
+    'PaverVisualizationHook', 'allow_runner_checkpoints'
 ]

@@ -1,3 +1,3 @@
 """PAVER models: BEV encoder, PAVER head and the pretraining detector."""
-from . import detectors, encoders, heads, layers  # noqa: F401
 from . import initializers  # noqa: F401
+from . import detectors, encoders, heads, layers  # noqa: F401

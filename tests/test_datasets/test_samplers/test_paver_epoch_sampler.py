@@ -14,9 +14,8 @@ def test_indices_carry_the_epoch_and_keep_default_order():
         ours.set_epoch(epoch)
         ref.set_epoch(epoch)
         got = list(ours)
-        assert [split_epoch_index(i, 10) for i in got] == [
-            (epoch, i) for i in ref
-        ]
+        assert [split_epoch_index(i, 10) for i in got] == [(epoch, i)
+                                                           for i in ref]
     assert len(ours) == 10
 
 

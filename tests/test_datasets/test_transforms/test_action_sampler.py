@@ -148,8 +148,7 @@ def test_same_seed_same_noise_and_different_seed_differs():
     assert np.abs(a - base).max() < 5 * 0.3
 
 
-def test_noise_depends_on_epoch_not_on_visits_workers_or_rank(
-        monkeypatch):
+def test_noise_depends_on_epoch_not_on_visits_workers_or_rank(monkeypatch):
     sampler = ActionSampler(seed=0)
     epoch0 = sampler(_results())['action_controls']
     # Seeing a token again in the same epoch (a resumed run, a padded
@@ -159,15 +158,16 @@ def test_noise_depends_on_epoch_not_on_visits_workers_or_rank(
     epoch1 = sampler(dict(_results(), epoch=1))['action_controls']
     assert not np.allclose(epoch0, epoch1)
     np.testing.assert_array_equal(
-        epoch1, ActionSampler(seed=0)(dict(_results(),
-                                           epoch=1))['action_controls'])
+        epoch1,
+        ActionSampler(seed=0)(dict(_results(), epoch=1))['action_controls'])
     # Worker and rank do not enter.
     info = SimpleNamespace(id=1, num_workers=2, seed=1234567890123)
     monkeypatch.setattr(torch.utils.data, 'get_worker_info', lambda: info)
     from mmengine import dist
     monkeypatch.setattr(dist, 'get_rank', lambda *a: 1)
     np.testing.assert_array_equal(
-        epoch0, ActionSampler(seed=0)(_results())['action_controls'])
+        epoch0,
+        ActionSampler(seed=0)(_results())['action_controls'])
     with pytest.raises(ValueError, match='epoch'):
         sampler(dict(_results(), epoch=-1))
 
@@ -228,7 +228,10 @@ def _epochs(num_workers: int, persistent: bool) -> list:
     dataset = _EpochDataset()
     sampler = PaverEpochSampler(dataset, shuffle=False, seed=0)
     loader = torch.utils.data.DataLoader(
-        dataset, batch_size=None, sampler=sampler, num_workers=num_workers,
+        dataset,
+        batch_size=None,
+        sampler=sampler,
+        num_workers=num_workers,
         persistent_workers=persistent)
     out = []
     for epoch in range(2):

@@ -3,8 +3,7 @@ import cv2
 import numpy as np
 import pytest
 
-from projects.paver.datasets.transforms import \
-    PaverLoadMultiViewImageFromFiles
+from projects.paver.datasets.transforms import PaverLoadMultiViewImageFromFiles
 
 CAMS = ('CAM_FRONT', 'CAM_BACK')
 
@@ -20,11 +19,15 @@ def _write_images(tmp_path):
 
 
 def _results(paths):
-    return dict(token='tok-7', images={
-        cam: dict(img_path=p, cam2img=np.eye(3).tolist(),
-                  lidar2cam=np.eye(4).tolist())
-        for cam, p in zip(CAMS, paths)
-    })
+    return dict(
+        token='tok-7',
+        images={
+            cam: dict(
+                img_path=p,
+                cam2img=np.eye(3).tolist(),
+                lidar2cam=np.eye(4).tolist())
+            for cam, p in zip(CAMS, paths)
+        })
 
 
 def test_loads_good_images_like_mmdet3d(tmp_path):

@@ -13,16 +13,15 @@ def test_loads_a_whole_sweep_like_mmdet3d(tmp_path):
     points = np.arange(35, dtype=np.float32).reshape(7, 5)
     path = tmp_path / 'sweep.pcd.bin'
     points.tofile(path)
-    out = PaverLoadPointsFromFile(coord_type='LIDAR', load_dim=5,
-                                  use_dim=5).transform(_results(path))
+    out = PaverLoadPointsFromFile(
+        coord_type='LIDAR', load_dim=5, use_dim=5).transform(_results(path))
     np.testing.assert_array_equal(out['points'].tensor.numpy(), points)
 
 
 def test_truncated_sweep_names_file_size_and_sample(tmp_path):
     path = tmp_path / 'cut.pcd.bin'
     np.zeros(5 * 10 + 3, np.float32).tofile(path)  # 10 points + 12 bytes
-    loader = PaverLoadPointsFromFile(coord_type='LIDAR', load_dim=5,
-                                     use_dim=5)
+    loader = PaverLoadPointsFromFile(coord_type='LIDAR', load_dim=5, use_dim=5)
     with pytest.raises(ValueError) as err:
         loader.transform(_results(path))
     msg = str(err.value)

@@ -39,7 +39,7 @@ class _RecordingModel(BaseModel):
     def forward(self, inputs, mode='loss'):
         batch = torch.stack(inputs)
         SEEN.append([tuple(int(v) for v in row) for row in batch])
-        return dict(loss=(self.w * batch[:, 0]).sum() ** 2 + self.w.sum())
+        return dict(loss=(self.w * batch[:, 0]).sum()**2 + self.w.sum())
 
 
 def _runner(work_dir, max_iters_before_stop=None, resume=False):
@@ -47,15 +47,16 @@ def _runner(work_dir, max_iters_before_stop=None, resume=False):
         model=dict(type='_RecordingModel'),
         work_dir=str(work_dir),
         train_dataloader=dict(
-            batch_size=2, num_workers=0,
-            sampler=dict(type='PaverEpochSampler', shuffle=True,
-                         seed=7),
+            batch_size=2,
+            num_workers=0,
+            sampler=dict(type='PaverEpochSampler', shuffle=True, seed=7),
             collate_fn=dict(type='pseudo_collate'),
             dataset=dict(type='_IndexDataset', lazy_init=False)),
         optim_wrapper=dict(optimizer=dict(type='SGD', lr=0.01)),
         train_cfg=dict(type='PaverEpochBasedTrainLoop', max_epochs=2),
-        default_hooks=dict(checkpoint=dict(
-            type='CheckpointHook', interval=3, by_epoch=False)),
+        default_hooks=dict(
+            checkpoint=dict(type='CheckpointHook', interval=3,
+                            by_epoch=False)),
         randomness=dict(seed=0),
         resume=resume,
         default_scope='mmdet3d')

@@ -31,8 +31,9 @@ def make_samples(make_metas, bs, bev_hw=(20, 20), seed=0):
     samples = []
     for meta in make_metas(bs, IMG_HW, fovs=[70., 50., 60., 65.][:bs]):
         ds = Det3DDataSample(metainfo=meta)
-        centers = torch.rand(S, T, 2, generator=g) * torch.tensor(
-            [20., 40.]) + torch.tensor([-10., -20.])
+        centers = torch.rand(
+            S, T, 2, generator=g) * torch.tensor([20., 40.]) + torch.tensor(
+                [-10., -20.])
         ds.gt_paver = BaseDataElement(
             action_states=torch.randn(S, T, 4, generator=g),
             action_centers=centers,
@@ -51,8 +52,7 @@ def make_imgs(bs, seed=0):
     return torch.randn(bs, 6, 3, *IMG_HW, generator=g) * 50
 
 
-def test_training_step_gradients_reach_every_part(small_model_cfg,
-                                                  make_metas):
+def test_training_step_gradients_reach_every_part(small_model_cfg, make_metas):
     model = build(small_model_cfg).train()
     samples = make_samples(make_metas, 2)
     losses = model.loss(dict(imgs=make_imgs(2)), samples)
@@ -61,8 +61,10 @@ def test_training_step_gradients_reach_every_part(small_model_cfg,
     sum(losses.values()).backward()
 
     def grad_norm(prefix):
-        grads = [p.grad.abs().sum() for n, p in model.named_parameters()
-                 if n.startswith(prefix) and p.grad is not None]
+        grads = [
+            p.grad.abs().sum() for n, p in model.named_parameters()
+            if n.startswith(prefix) and p.grad is not None
+        ]
         return float(sum(grads)) if grads else 0.0
 
     assert grad_norm('img_backbone.layer4') > 0
@@ -84,8 +86,7 @@ def test_training_step_gradients_reach_every_part(small_model_cfg,
     assert model.paver_head.mask_token.grad.abs().sum() > 0
 
 
-def test_no_mask_ablation_token_gets_no_gradient(small_model_cfg,
-                                                 make_metas):
+def test_no_mask_ablation_token_gets_no_gradient(small_model_cfg, make_metas):
     model = build(small_model_cfg, use_mask=False).train()
     losses = model.loss(dict(imgs=make_imgs(1)), make_samples(make_metas, 1))
     sum(losses.values()).backward()
@@ -113,12 +114,10 @@ def test_bev_rows_are_y_cols_are_x(small_model_cfg, make_metas):
         assert base.shape == (1, 256, 20, 20)
         row_weight = pe.row_embed.weight.clone()
         pe.row_embed.weight[13] += 1.0
-        d_row = (model.extract_feat(inputs, metas) - base).abs().sum(
-            (0, 1))
+        d_row = (model.extract_feat(inputs, metas) - base).abs().sum((0, 1))
         pe.row_embed.weight.copy_(row_weight)
         pe.col_embed.weight[4] += 1.0
-        d_col = (model.extract_feat(inputs, metas) - base).abs().sum(
-            (0, 1))
+        d_col = (model.extract_feat(inputs, metas) - base).abs().sum((0, 1))
     assert (d_row[13] > 0).all() and d_row[torch.arange(20) != 13].sum() == 0
     assert (d_col[:, 4] > 0).all()
     assert d_col[:, torch.arange(20) != 4].sum() == 0
@@ -137,17 +136,18 @@ def test_batch_of_two_equals_two_batches_of_one(small_model_cfg, make_metas):
         ]
         logits_both = model._forward(dict(imgs=imgs), samples)
         logits_one = model._forward(dict(imgs=imgs[1:]), samples[1:])
-    torch.testing.assert_close(both, torch.cat(singles), atol=1e-4,
-                               rtol=1e-4)
-    torch.testing.assert_close(logits_both[0][1:], logits_one[0], atol=1e-4,
-                               rtol=1e-4)
+    torch.testing.assert_close(both, torch.cat(singles), atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(
+        logits_both[0][1:], logits_one[0], atol=1e-4, rtol=1e-4)
 
 
 def test_preprocessor_loss_predict_tensor_modes(small_model_cfg, make_metas):
     model = build(small_model_cfg)
     samples = make_samples(make_metas, 2)
-    raw = [torch.randint(0, 256, (6, 3, *IMG_HW), dtype=torch.uint8)
-           for _ in range(2)]
+    raw = [
+        torch.randint(0, 256, (6, 3, *IMG_HW), dtype=torch.uint8)
+        for _ in range(2)
+    ]
     data = dict(inputs=dict(img=raw), data_samples=samples)  # collated
     data = model.data_preprocessor(data, training=True)
     imgs = data['inputs']['imgs']
@@ -196,8 +196,7 @@ def test_missing_gt_and_inputs_raise(small_model_cfg, make_metas):
 def test_encoder_and_head_grids_must_agree(small_model_cfg):
     cfg = copy.deepcopy(small_model_cfg)
     cfg['paver_head']['bev_grid'] = dict(
-        point_cloud_range=[-51.2, -51.2, -5., 51.2, 51.2, 3.],
-        bev_hw=(20, 20))
+        point_cloud_range=[-51.2, -51.2, -5., 51.2, 51.2, 3.], bev_hw=(20, 20))
     with pytest.raises(ValueError) as err:
         MODELS.build(cfg)
     # Names both modules and the values that differ (not the equal size).
@@ -210,12 +209,15 @@ def test_encoder_and_head_grids_must_agree(small_model_cfg):
 def test_targets_on_another_grid_are_refused(small_model_cfg, make_metas):
     model = build(small_model_cfg)
     samples = make_samples(make_metas, 2)
-    samples[1].set_metainfo(dict(
-        token='tok-b', bev_grid=dict(point_cloud_range=[-15., -30., -2., 15.,
-                                                        30., 2.],
-                                     bev_hw=[10, 10])))
-    with pytest.raises(ValueError, match=r'tok-b.*bev_hw \(20, 20\) != '
-                       r'\(10, 10\)'):
+    samples[1].set_metainfo(
+        dict(
+            token='tok-b',
+            bev_grid=dict(
+                point_cloud_range=[-15., -30., -2., 15., 30., 2.],
+                bev_hw=[10, 10])))
+    with pytest.raises(
+            ValueError, match=r'tok-b.*bev_hw \(20, 20\) != '
+            r'\(10, 10\)'):
         model.loss(dict(imgs=make_imgs(2)), samples)
     samples = make_samples(make_metas, 1, bev_hw=(10, 20))
     with pytest.raises(ValueError, match='corridor_mask is \\(10, 20\\)'):

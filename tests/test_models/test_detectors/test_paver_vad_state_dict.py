@@ -13,15 +13,19 @@ from mmdet3d.utils import register_all_modules
 register_all_modules(init_default_scope=True)
 import projects.paver.models  # noqa: E402,F401
 
-ROOT = osp.dirname(osp.dirname(osp.dirname(osp.dirname(
-    osp.abspath(__file__)))))
+ROOT = osp.dirname(
+    osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__)))))
 CFG_DIR = osp.join(ROOT, 'configs', 'paver', '_base_', 'models')
 
 
 def _bn(prefix, c):
-    return {f'{prefix}.weight': (c, ), f'{prefix}.bias': (c, ),
-            f'{prefix}.running_mean': (c, ), f'{prefix}.running_var': (c, ),
-            f'{prefix}.num_batches_tracked': ()}
+    return {
+        f'{prefix}.weight': (c, ),
+        f'{prefix}.bias': (c, ),
+        f'{prefix}.running_mean': (c, ),
+        f'{prefix}.running_var': (c, ),
+        f'{prefix}.num_batches_tracked': ()
+    }
 
 
 def resnet50_keys():
@@ -41,8 +45,7 @@ def resnet50_keys():
             keys[f'{p}.conv3.weight'] = (planes * 4, planes, 1, 1)
             keys.update(_bn(f'{p}.bn3', planes * 4))
             if j == 0:
-                keys[f'{p}.downsample.0.weight'] = (planes * 4, inplanes, 1,
-                                                    1)
+                keys[f'{p}.downsample.0.weight'] = (planes * 4, inplanes, 1, 1)
                 keys.update(_bn(f'{p}.downsample.1', planes * 4))
         inplanes = planes * 4
     return keys
@@ -111,10 +114,9 @@ def bev_keys(bev_h, bev_w, num_layers, num_levels):
 
 
 EXPECTED = {
-    'paver_vad-tiny.py': dict(
-        fpn=([2048], 1), bev=(100, 100, 3, 1)),
-    'paver_vad-base.py': dict(
-        fpn=([512, 1024, 2048], 4), bev=(200, 200, 6, 4)),
+    'paver_vad-tiny.py': dict(fpn=([2048], 1), bev=(100, 100, 3, 1)),
+    'paver_vad-base.py':
+    dict(fpn=([512, 1024, 2048], 4), bev=(200, 200, 6, 4)),
 }
 
 
@@ -140,16 +142,22 @@ def test_transferable_keys_and_shapes_equal_vad(name):
     expected.update(fpn_keys(*exp['fpn']))
     expected.update(bev_keys(*exp['bev']))
     state = model.state_dict()
-    got = {k: tuple(v.shape) for k, v in state.items()
-           if not k.startswith('paver_head.')}
+    got = {
+        k: tuple(v.shape)
+        for k, v in state.items() if not k.startswith('paver_head.')
+    }
     missing = sorted(set(expected) - set(got))
     extra = sorted(set(got) - set(expected))
     assert not missing and not extra, (missing[:10], extra[:10])
-    wrong = {k: (got[k], expected[k]) for k in expected
-             if got[k] != expected[k]}
+    wrong = {
+        k: (got[k], expected[k])
+        for k in expected if got[k] != expected[k]
+    }
     assert not wrong
-    head = {k: tuple(v.shape) for k, v in state.items()
-            if k.startswith('paver_head.')}
+    head = {
+        k: tuple(v.shape)
+        for k, v in state.items() if k.startswith('paver_head.')
+    }
     assert head == {
         'paver_head.mask_token': (1, 256, 1, 1),
         'paver_head.projector.weight': (16, 256, 1, 1),

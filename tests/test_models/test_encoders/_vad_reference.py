@@ -31,8 +31,9 @@ def vad_point_sampling(ref_3d, pc_range, img_metas):
                                         torch.ones_like(cam[..., 2:3]) * eps)
     cam[..., 0] /= img_metas[0]['img_shape'][0][1]
     cam[..., 1] /= img_metas[0]['img_shape'][0][0]
-    mask = (mask & (cam[..., 1:2] > 0.0) & (cam[..., 1:2] < 1.0)
-            & (cam[..., 0:1] < 1.0) & (cam[..., 0:1] > 0.0))
+    mask = (
+        mask & (cam[..., 1:2] > 0.0) & (cam[..., 1:2] < 1.0)
+        & (cam[..., 0:1] < 1.0) & (cam[..., 0:1] > 0.0))
     return cam.permute(2, 1, 3, 0, 4), mask.permute(2, 1, 3, 0, 4).squeeze(-1)
 
 
@@ -49,8 +50,8 @@ def vad_tsa(tsa, query, query_pos, reference_points, spatial_shapes):
     aw = tsa.attention_weights(query).view(bs, len_bev, h, 2, lv * p)
     aw = aw.softmax(-1).view(bs, len_bev, h, 2, lv, p)
     aw = aw.permute(0, 3, 1, 2, 4, 5).reshape(bs * 2, len_bev, h, lv, p)
-    offs = offs.permute(0, 3, 1, 2, 4, 5, 6).reshape(bs * 2, len_bev, h, lv,
-                                                     p, 2)
+    offs = offs.permute(0, 3, 1, 2, 4, 5, 6).reshape(bs * 2, len_bev, h, lv, p,
+                                                     2)
     norm = torch.stack([spatial_shapes[..., 1], spatial_shapes[..., 0]], -1)
     loc = reference_points[:, :, None, :, None, :] + \
         offs / norm[None, None, None, :, None, :]
@@ -78,8 +79,7 @@ def vad_msda3d(attn, query, value, reference_points, spatial_shapes):
     return multi_scale_deformable_attn_pytorch(value, spatial_shapes, loc, aw)
 
 
-def vad_sca(sca, query, value, reference_points_cam, bev_mask,
-            spatial_shapes):
+def vad_sca(sca, query, value, reference_points_cam, bev_mask, spatial_shapes):
     """VAD ``SpatialCrossAttention.forward`` (sample 0's mask for all)."""
     inp_residual = query
     slots = torch.zeros_like(query)
@@ -97,8 +97,9 @@ def vad_sca(sca, query, value, reference_points_cam, bev_mask,
             r_re[j, i, :len(idx)] = ref_i[j, idx]
     _, l, _, _ = value.shape
     value = value.permute(2, 0, 1, 3).reshape(bs * n, l, c)
-    out = vad_msda3d(sca.deformable_attention, q_re.view(bs * n, max_len, c),
-                     value, r_re.view(bs * n, max_len, d, 2),
+    out = vad_msda3d(sca.deformable_attention, q_re.view(bs * n, max_len,
+                                                         c), value,
+                     r_re.view(bs * n, max_len, d, 2),
                      spatial_shapes).view(bs, n, max_len, c)
     for j in range(bs):
         for i, idx in enumerate(indexes):

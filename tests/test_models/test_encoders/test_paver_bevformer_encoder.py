@@ -34,14 +34,18 @@ def small_bev_head(bev_h=6, bev_w=5, num_layers=1, num_levels=1):
                 transformerlayers=dict(
                     type='PaverBEVFormerLayer',
                     attn_cfgs=[
-                        dict(type='PaverTemporalSelfAttention',
-                             embed_dims=EMBED, num_levels=1),
-                        dict(type='PaverSpatialCrossAttention',
-                             embed_dims=EMBED,
-                             deformable_attention=dict(
-                                 type='PaverMSDeformableAttention3D',
-                                 embed_dims=EMBED, num_points=8,
-                                 num_levels=num_levels)),
+                        dict(
+                            type='PaverTemporalSelfAttention',
+                            embed_dims=EMBED,
+                            num_levels=1),
+                        dict(
+                            type='PaverSpatialCrossAttention',
+                            embed_dims=EMBED,
+                            deformable_attention=dict(
+                                type='PaverMSDeformableAttention3D',
+                                embed_dims=EMBED,
+                                num_points=8,
+                                num_levels=num_levels)),
                     ],
                     feedforward_channels=2 * EMBED,
                     ffn_dropout=0.1))))
@@ -50,9 +54,9 @@ def small_bev_head(bev_h=6, bev_w=5, num_layers=1, num_levels=1):
     head.init_weights()
     # Non-trivial offsets/weights so the attentions mix their inputs.
     with torch.no_grad():
+        mixed = ('attention_weights.weight', 'sampling_offsets.weight')
         for name, p in head.named_parameters():
-            if name.endswith(('attention_weights.weight',
-                              'sampling_offsets.weight')):
+            if name.endswith(mixed):
                 p.normal_(0, 0.05)
     return head.eval()
 
@@ -96,12 +100,13 @@ def test_point_sampling_strict_bounds_first_camera_shape_and_depth():
     a larger own img_shape: it is still normalised by camera 0's. Camera 2
     looks backwards (depth -1)."""
     enc = small_bev_head(bev_h=2, bev_w=10).transformer.encoder
-    proj = np.array([[1, 0, 0, 13.5], [0, 0, 1, 1.5], [0, 0, 0, 1],
-                     [0, 0, 0, 1]], dtype=np.float64)
+    proj = np.array(
+        [[1, 0, 0, 13.5], [0, 0, 1, 1.5], [0, 0, 0, 1], [0, 0, 0, 1]],
+        dtype=np.float64)
     behind = proj.copy()
     behind[2] = [0, 0, 0, -1]
-    l2i = torch.tensor(np.stack([proj, proj, behind, proj, proj, proj])
-                       )[None].float()
+    l2i = torch.tensor(np.stack([proj, proj, behind, proj, proj,
+                                 proj]))[None].float()
     img_shape = [(4, 27), (100, 100)] + [(4, 27)] * 4
     hw = torch.tensor([_first_camera_hw(img_shape)], dtype=torch.float32)
     ref3 = enc.get_reference_points_3d(2, 10, 4., 4, 1, 'cpu', torch.float32)
@@ -120,13 +125,12 @@ def test_point_sampling_strict_bounds_first_camera_shape_and_depth():
 def _bev_inputs(bs, bev_h, bev_w, seed=0):
     g = torch.Generator().manual_seed(seed)
     q = bev_h * bev_w
-    return (torch.randn(bs, q, EMBED, generator=g),
-            torch.randn(bs, q, EMBED, generator=g))
+    return (torch.randn(bs, q, EMBED,
+                        generator=g), torch.randn(bs, q, EMBED, generator=g))
 
 
 def _tsa_refs(enc, bs, bev_h, bev_w):
-    ref2 = enc.get_reference_points_2d(bev_h, bev_w, bs, 'cpu',
-                                       torch.float32)
+    ref2 = enc.get_reference_points_2d(bev_h, bev_w, bs, 'cpu', torch.float32)
     return torch.stack([ref2, ref2], 1).reshape(bs * 2, bev_h * bev_w, 1, 2)
 
 
@@ -137,8 +141,11 @@ def test_tsa_without_prev_bev_uses_query_before_positional_encoding():
     ref = _tsa_refs(head.transformer.encoder, 1, 6, 5)
     shapes = torch.tensor([[6, 5]])
     start = torch.tensor([0])
-    kw = dict(reference_points=ref, spatial_shapes=shapes,
-              level_start_index=start, query_pos=pos)
+    kw = dict(
+        reference_points=ref,
+        spatial_shapes=shapes,
+        level_start_index=start,
+        query_pos=pos)
     out = tsa(query, **kw)
     raw = tsa(query, value=torch.cat([query, query]), **kw)
     with_pos = tsa(query, value=torch.cat([query + pos, query + pos]), **kw)
@@ -154,9 +161,12 @@ def test_tsa_equals_vad_at_batch1_and_is_per_sample_at_batch2():
     shapes = torch.tensor([[6, 5]])
 
     def run(q, p):
-        return tsa(q, query_pos=p, reference_points=_tsa_refs(enc, len(q), 6,
-                                                              5),
-                   spatial_shapes=shapes, level_start_index=torch.tensor([0]))
+        return tsa(
+            q,
+            query_pos=p,
+            reference_points=_tsa_refs(enc, len(q), 6, 5),
+            spatial_shapes=shapes,
+            level_start_index=torch.tensor([0]))
 
     singles = [run(query[i:i + 1], pos[i:i + 1]) for i in range(2)]
     for i in range(2):
@@ -164,12 +174,11 @@ def test_tsa_equals_vad_at_batch1_and_is_per_sample_at_batch2():
                       _tsa_refs(enc, 1, 6, 5), shapes)
         torch.testing.assert_close(singles[i], vad, atol=1e-5, rtol=1e-5)
     both = run(query, pos)
-    torch.testing.assert_close(both, torch.cat(singles), atol=1e-5,
-                               rtol=1e-5)
+    torch.testing.assert_close(both, torch.cat(singles), atol=1e-5, rtol=1e-5)
     # VAD's own code couples the batch: sample 1 reads sample 0's BEV.
     vad_both = vad_tsa(tsa, query, pos, _tsa_refs(enc, 2, 6, 5), shapes)
-    torch.testing.assert_close(vad_both[0], singles[0][0], atol=1e-5,
-                               rtol=1e-5)
+    torch.testing.assert_close(
+        vad_both[0], singles[0][0], atol=1e-5, rtol=1e-5)
     assert not torch.allclose(vad_both[1], singles[1][0], atol=1e-4)
 
 
@@ -178,8 +187,7 @@ def _sca_inputs(make_metas, enc, bs, bev_h, bev_w, levels=((4, 6), (2, 3))):
     ref3 = enc.get_reference_points_3d(bev_h, bev_w, 4., 4, bs, 'cpu',
                                        torch.float32)
     l2i = torch.tensor(np.asarray([m['lidar2img'] for m in metas])).float()
-    uv, mask = enc.point_sampling(ref3, l2i,
-                                  torch.tensor([[64., 96.]] * bs))
+    uv, mask = enc.point_sampling(ref3, l2i, torch.tensor([[64., 96.]] * bs))
     g = torch.Generator().manual_seed(1)
     num_value = sum(h * w for h, w in levels)
     value = torch.randn(6, num_value, bs, EMBED, generator=g)
@@ -199,24 +207,22 @@ def test_sca_equals_vad_at_batch1_and_is_per_sample_at_batch2(make_metas):
     assert not torch.equal(mask[:, 0], mask[:, 1])
 
     def run(sl):
-        return sca(query[sl], value[:, :, sl], uv[:, sl], mask[:, sl],
-                   shapes, start)
+        return sca(query[sl], value[:, :, sl], uv[:, sl], mask[:, sl], shapes,
+                   start)
 
     singles = [run(slice(i, i + 1)) for i in range(2)]
     for i in range(2):
         sl = slice(i, i + 1)
-        vad = vad_sca(sca, query[sl], value[:, :, sl], uv[:, sl],
-                      mask[:, sl], shapes)
+        vad = vad_sca(sca, query[sl], value[:, :, sl], uv[:, sl], mask[:, sl],
+                      shapes)
         torch.testing.assert_close(singles[i], vad, atol=1e-5, rtol=1e-5)
     both = run(slice(0, 2))
-    torch.testing.assert_close(both, torch.cat(singles), atol=1e-5,
-                               rtol=1e-5)
+    torch.testing.assert_close(both, torch.cat(singles), atol=1e-5, rtol=1e-5)
     vad_both = vad_sca(sca, query, value, uv, mask, shapes)
     assert not torch.allclose(vad_both[1], singles[1][0], atol=1e-4)
 
 
-def test_sca_gets_no_positional_encoding_tsa_gets_it(make_metas,
-                                                     monkeypatch):
+def test_sca_gets_no_positional_encoding_tsa_gets_it(make_metas, monkeypatch):
     head = small_bev_head()
     layer = head.transformer.encoder.layers[0]
     seen = {}
@@ -259,8 +265,7 @@ def test_shift_formula_zero_for_single_frame_and_applied_without_prev_bev(
     feats = [torch.randn(1, 6, EMBED, 4, 6)]
     head(feats, zero)
     head(feats, moving)
-    base = tr.encoder.get_reference_points_2d(10, 10, 1, 'cpu',
-                                              torch.float32)
+    base = tr.encoder.get_reference_points_2d(10, 10, 1, 'cpu', torch.float32)
     torch.testing.assert_close(refs[0], torch.cat([base, base]))
     shifted = base + torch.tensor([0.05, 0.0])
     # Both queue entries carry the shift although there is no previous BEV.
@@ -298,9 +303,9 @@ def test_real_frame_cameras_see_their_side(nuscenes_demo_info):
         k[:3, :3] = np.asarray(info['images'][cam]['cam2img'])
         l2i.append(scale @ k @ np.asarray(info['images'][cam]['lidar2cam']))
     enc = small_bev_head(bev_h=20, bev_w=20).transformer.encoder
-    ref3 = enc.get_reference_points_3d(20, 20, 4., 4, 1, 'cpu',
-                                       torch.float32)
-    _, mask = enc.point_sampling(ref3, torch.tensor(np.stack(l2i))[None],
+    ref3 = enc.get_reference_points_3d(20, 20, 4., 4, 1, 'cpu', torch.float32)
+    _, mask = enc.point_sampling(ref3,
+                                 torch.tensor(np.stack(l2i))[None],
                                  torch.tensor([[384., 640.]]))
     seen = mask[:, 0].any(-1)  # (6, Q)
     y = -30 + (torch.arange(400) // 20 + 0.5) * 3.0
@@ -316,8 +321,10 @@ def test_cuda_kernel_path_matches_cpu(make_metas):
     head = small_bev_head(bev_h=10, bev_w=8, num_levels=2)
     metas = make_metas(2, (64, 96), fovs=[70., 40.])
     g = torch.Generator().manual_seed(0)
-    feats = [torch.randn(2, 6, EMBED, 4, 6, generator=g),
-             torch.randn(2, 6, EMBED, 2, 3, generator=g)]
+    feats = [
+        torch.randn(2, 6, EMBED, 4, 6, generator=g),
+        torch.randn(2, 6, EMBED, 2, 3, generator=g)
+    ]
     with torch.no_grad():
         cpu = head(feats, metas)
         gpu_head = head.cuda()
@@ -342,10 +349,13 @@ def test_config_value_that_contradicts_the_grid_is_refused():
         type='PaverBEVEncoder',
         bev_grid=dict(point_cloud_range=PC_RANGE, bev_hw=(6, 5)),
         embed_dims=EMBED,
-        positional_encoding=dict(type='mmdet.LearnedPositionalEncoding',
-                                 num_feats=EMBED // 2, row_num_embed=5),
+        positional_encoding=dict(
+            type='mmdet.LearnedPositionalEncoding',
+            num_feats=EMBED // 2,
+            row_num_embed=5),
         transformer=dict(type='PaverPerceptionTransformer'))
-    with pytest.raises(ValueError,
-                       match=r'positional_encoding.row_num_embed = 5 '
-                       r'disagrees with bev_grid \(6\)'):
+    with pytest.raises(
+            ValueError,
+            match=r'positional_encoding.row_num_embed = 5 '
+            r'disagrees with bev_grid \(6\)'):
         MODELS.build(cfg)

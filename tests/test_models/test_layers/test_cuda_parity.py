@@ -11,8 +11,7 @@ import pytest
 import torch
 
 from mmdet3d.registry import MODELS
-from projects.paver.models.layers.ms_deform_attn_dispatch import \
-    ms_deform_attn
+from projects.paver.models.layers.ms_deform_attn_dispatch import ms_deform_attn
 
 requires_cuda = pytest.mark.skipif(
     not torch.cuda.is_available(),
@@ -20,8 +19,14 @@ requires_cuda = pytest.mark.skipif(
 ATOL, RTOL = 1e-3, 1e-2
 
 
-def _op_inputs(levels=((20, 20), (10, 10)), bs=2, heads=8, dims=32,
-               queries=50, points=4, seed=0):
+def _op_inputs(
+        levels=((20, 20), (10, 10)),
+        bs=2,
+        heads=8,
+        dims=32,
+        queries=50,
+        points=4,
+        seed=0):
     g = torch.Generator().manual_seed(seed)
     shapes = torch.tensor(levels, dtype=torch.long)
     start = torch.cat([shapes.new_zeros(1), shapes.prod(1).cumsum(0)[:-1]])

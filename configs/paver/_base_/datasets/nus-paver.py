@@ -12,8 +12,11 @@ _image_steps_ = [
     dict(type='PaverMultiViewScalePad', scale=None, size_divisor=32),
 ]
 _target_steps_ = [
-    dict(type='PaverLoadPointsFromFile', coord_type='LIDAR', load_dim=5,
-         use_dim=5),
+    dict(
+        type='PaverLoadPointsFromFile',
+        coord_type='LIDAR',
+        load_dim=5,
+        use_dim=5),
     dict(type='LidarEvidenceTransform', bev_grid=None),
 ]
 _pack_ = dict(type='PaverPack3DInputs', keys=('img', ))

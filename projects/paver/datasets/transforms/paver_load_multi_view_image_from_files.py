@@ -53,8 +53,7 @@ class PaverLoadMultiViewImageFromFiles(LoadMultiViewImageFromFiles):
             if data[:2] == _JPEG_SOI and _JPEG_EOI not in data[-64:]:
                 return (f'{where}: truncated JPEG ({len(data)} bytes, no '
                         'end-of-image marker)')
-            if decode and mmcv.imfrombytes(
-                    data, flag=self.color_type) is None:
+            if decode and mmcv.imfrombytes(data, flag=self.color_type) is None:
                 return f'{where}: not a readable image ({len(data)} bytes)'
         return ''
 

@@ -42,8 +42,9 @@ class PaverPack3DInputs(Pack3DDetInputs):
             plus ``PAVER_META_KEYS``.
     """
 
-    def __init__(self, keys: Sequence[str] = ('img', ),
-                 meta_keys: Sequence[str] = ()) -> None:
+    def __init__(
+        self, keys: Sequence[str] = ('img', ), meta_keys: Sequence[str] = ()
+    ) -> None:
         if not meta_keys:
             base_meta = inspect.signature(
                 Pack3DDetInputs.__init__).parameters['meta_keys'].default

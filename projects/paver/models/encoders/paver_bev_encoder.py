@@ -52,11 +52,14 @@ class PaverBEVEncoder(BaseModule):
         self.bev_h, self.bev_w = self.bev_grid.bev_hw
         self.embed_dims = embed_dims
         positional_encoding = _with_default(
-            positional_encoding, 'positional_encoding',
-            row_num_embed=self.bev_h, col_num_embed=self.bev_w)
+            positional_encoding,
+            'positional_encoding',
+            row_num_embed=self.bev_h,
+            col_num_embed=self.bev_w)
         transformer = copy.deepcopy(transformer)
         transformer['encoder'] = _with_default(
-            transformer.get('encoder', {}), 'transformer.encoder',
+            transformer.get('encoder', {}),
+            'transformer.encoder',
             pc_range=tuple(self.bev_grid.point_cloud_range))
         self.bev_embedding = nn.Embedding(self.bev_grid.num_cells, embed_dims)
         self.positional_encoding = MODELS.build(positional_encoding)
@@ -86,7 +89,8 @@ class PaverBEVEncoder(BaseModule):
         dtype = mlvl_feats[0].dtype
         bev_queries = self.bev_embedding.weight.to(dtype)
         bev_mask = torch.zeros((bs, self.bev_h, self.bev_w),
-                               device=bev_queries.device, dtype=dtype)
+                               device=bev_queries.device,
+                               dtype=dtype)
         bev_pos = self.positional_encoding(bev_mask).to(dtype)
         dx, dy = self.bev_grid.cell_size
         # VAD's grid_length is (real_h / bev_h, real_w / bev_w) = (dy, dx).
@@ -109,8 +113,9 @@ def _with_default(cfg: dict, where: str, **values) -> dict:
             cfg[key] = value
             continue
         given = cfg[key]
-        same = (tuple(float(v) for v in given) == tuple(value)
-                if isinstance(value, tuple) else given == value)
+        same = (
+            tuple(float(v) for v in given) == tuple(value) if isinstance(
+                value, tuple) else given == value)
         if not same:
             raise ValueError(f'PaverBEVEncoder: {where}.{key} = {given!r} '
                              f'disagrees with bev_grid ({value!r}); leave it '

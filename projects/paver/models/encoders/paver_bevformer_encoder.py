@@ -79,15 +79,15 @@ class PaverBEVFormerEncoder(BaseModule):
             column, y from the row, ``q = row * W + col``.
         """
         d = num_points_in_pillar
-        zs = torch.linspace(0.5, height - 0.5, d, dtype=dtype,
-                            device=device).view(-1, 1, 1).expand(
-                                d, bev_h, bev_w) / height
-        xs = torch.linspace(0.5, bev_w - 0.5, bev_w, dtype=dtype,
-                            device=device).view(1, 1, bev_w).expand(
-                                d, bev_h, bev_w) / bev_w
-        ys = torch.linspace(0.5, bev_h - 0.5, bev_h, dtype=dtype,
-                            device=device).view(1, bev_h, 1).expand(
-                                d, bev_h, bev_w) / bev_h
+        zs = torch.linspace(
+            0.5, height - 0.5, d, dtype=dtype, device=device).view(
+                -1, 1, 1).expand(d, bev_h, bev_w) / height
+        xs = torch.linspace(
+            0.5, bev_w - 0.5, bev_w, dtype=dtype, device=device).view(
+                1, 1, bev_w).expand(d, bev_h, bev_w) / bev_w
+        ys = torch.linspace(
+            0.5, bev_h - 0.5, bev_h, dtype=dtype, device=device).view(
+                1, bev_h, 1).expand(d, bev_h, bev_w) / bev_h
         ref_3d = torch.stack((xs, ys, zs), -1).flatten(1, 2)  # (D, HW, 3)
         return ref_3d[None].repeat(bs, 1, 1, 1)
 
@@ -98,13 +98,13 @@ class PaverBEVFormerEncoder(BaseModule):
         """BEV cell centres normalised to [0, 1]^2, shape (B, H * W, 1, 2),
         last dim (x, y)."""
         ref_y, ref_x = torch.meshgrid(
-            torch.linspace(0.5, bev_h - 0.5, bev_h, dtype=dtype,
-                           device=device),
-            torch.linspace(0.5, bev_w - 0.5, bev_w, dtype=dtype,
-                           device=device),
+            torch.linspace(
+                0.5, bev_h - 0.5, bev_h, dtype=dtype, device=device),
+            torch.linspace(
+                0.5, bev_w - 0.5, bev_w, dtype=dtype, device=device),
             indexing='ij')
-        ref_2d = torch.stack((ref_x.reshape(-1) / bev_w,
-                              ref_y.reshape(-1) / bev_h), -1)
+        ref_2d = torch.stack(
+            (ref_x.reshape(-1) / bev_w, ref_y.reshape(-1) / bev_h), -1)
         return ref_2d[None].repeat(bs, 1, 1).unsqueeze(2)
 
     def point_sampling(self, ref_3d: Tensor, lidar2img: Tensor,
@@ -128,9 +128,8 @@ class PaverBEVFormerEncoder(BaseModule):
             pc = self.pc_range
             ref = ref_3d.float()
             ref = torch.stack([
-                ref[..., 0] * (pc[3] - pc[0]) + pc[0],
-                ref[..., 1] * (pc[4] - pc[1]) + pc[1],
-                ref[..., 2] * (pc[5] - pc[2]) + pc[2],
+                ref[..., 0] * (pc[3] - pc[0]) + pc[0], ref[..., 1] *
+                (pc[4] - pc[1]) + pc[1], ref[..., 2] * (pc[5] - pc[2]) + pc[2],
                 torch.ones_like(ref[..., 0])
             ], -1)  # (B, D, Q, 4) metres, homogeneous
             # (B, 1, D, Q, 4, 4) @ (B, N, 1, 1, 4, 1) -> (B, N, D, Q, 4)
@@ -139,13 +138,17 @@ class PaverBEVFormerEncoder(BaseModule):
             eps = 1e-5
             bev_mask = cam[..., 2:3] > eps
             uv = cam[..., 0:2] / torch.maximum(
-                cam[..., 2:3], torch.ones_like(cam[..., 2:3]) * eps)
+                cam[..., 2:3],
+                torch.ones_like(cam[..., 2:3]) * eps)
             hw = img_hw.float().to(uv.device)
-            uv = torch.stack([uv[..., 0] / hw[:, None, None, None, 1],
-                              uv[..., 1] / hw[:, None, None, None, 0]], -1)
-            bev_mask = (bev_mask & (uv[..., 1:2] > 0.0)
-                        & (uv[..., 1:2] < 1.0) & (uv[..., 0:1] < 1.0)
-                        & (uv[..., 0:1] > 0.0))
+            uv = torch.stack([
+                uv[..., 0] / hw[:, None, None, None, 1],
+                uv[..., 1] / hw[:, None, None, None, 0]
+            ], -1)
+            bev_mask = (
+                bev_mask & (uv[..., 1:2] > 0.0)
+                & (uv[..., 1:2] < 1.0) & (uv[..., 0:1] < 1.0)
+                & (uv[..., 0:1] > 0.0))
             # (B, N, D, Q, .) -> (N, B, Q, D, .)
             uv = uv.permute(1, 0, 3, 2, 4)
             bev_mask = bev_mask.squeeze(-1).permute(1, 0, 3, 2)
@@ -197,8 +200,8 @@ class PaverBEVFormerEncoder(BaseModule):
         # VAD shifts ref_2d in place and then uses it for both queue
         # entries, so the shift applies even without a previous BEV.
         ref_2d = ref_2d + shift[:, None, None, :].to(ref_2d.dtype)
-        hybrid_ref_2d = torch.stack([ref_2d, ref_2d], 1).reshape(
-            bs * 2, bev_h * bev_w, 1, 2)
+        hybrid_ref_2d = torch.stack([ref_2d, ref_2d],
+                                    1).reshape(bs * 2, bev_h * bev_w, 1, 2)
 
         output = bev_query
         intermediate = []

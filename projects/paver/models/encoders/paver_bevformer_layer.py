@@ -43,8 +43,8 @@ class PaverBEVFormerLayer(BaseModule):
                  feedforward_channels: int = 512,
                  ffn_dropout: float = 0.0,
                  operation_order: Sequence[str] = ('self_attn', 'norm',
-                                                   'cross_attn', 'norm',
-                                                   'ffn', 'norm'),
+                                                   'cross_attn', 'norm', 'ffn',
+                                                   'norm'),
                  act_cfg: dict = dict(type='ReLU', inplace=True),
                  norm_cfg: dict = dict(type='LN'),
                  ffn_num_fcs: int = 2,
@@ -83,10 +83,17 @@ class PaverBEVFormerLayer(BaseModule):
             for _ in range(operation_order.count('norm'))
         ])
 
-    def forward(self, query: Tensor, value: Tensor, bev_pos: Tensor,
-                ref_2d: Tensor, bev_h: int, bev_w: int,
-                reference_points_cam: Tensor, bev_mask: Tensor,
-                spatial_shapes: Tensor, level_start_index: Tensor,
+    def forward(self,
+                query: Tensor,
+                value: Tensor,
+                bev_pos: Tensor,
+                ref_2d: Tensor,
+                bev_h: int,
+                bev_w: int,
+                reference_points_cam: Tensor,
+                bev_mask: Tensor,
+                spatial_shapes: Tensor,
+                level_start_index: Tensor,
                 prev_bev: Optional[Tensor] = None) -> Tensor:
         """Run the operations in order.
 

@@ -11,8 +11,7 @@ from torch import Tensor
 from mmdet3d.registry import MODELS
 from ..layers.paver_ms_deformable_attention_3d import \
     PaverMSDeformableAttention3D
-from ..layers.paver_temporal_self_attention import \
-    PaverTemporalSelfAttention
+from ..layers.paver_temporal_self_attention import PaverTemporalSelfAttention
 
 
 def _first_camera_hw(img_shape: Sequence) -> Tuple[int, int]:
@@ -104,9 +103,9 @@ class PaverPerceptionTransformer(BaseModule):
         for p in self.parameters():
             if p.dim() > 1:
                 nn.init.xavier_uniform_(p)
+        deformable = (PaverMSDeformableAttention3D, PaverTemporalSelfAttention)
         for m in self.modules():
-            if isinstance(m, (PaverMSDeformableAttention3D,
-                              PaverTemporalSelfAttention)):
+            if isinstance(m, deformable):
                 m.init_weights()
         self._reset_embeddings()
         xavier_init(self.can_bus_mlp, distribution='uniform', bias=0.)
@@ -192,10 +191,9 @@ class PaverPerceptionTransformer(BaseModule):
                     f'{num_cam} cameras, cams_embeds has {self.num_cams}')
             feat = feat.flatten(3).permute(1, 0, 3, 2)  # (N, B, hw, C)
             if self.use_cams_embeds:
-                feat = feat + self.cams_embeds[:, None, None, :].to(
-                    feat.dtype)
-            feat = feat + self.level_embeds[None, None,
-                                            lvl:lvl + 1, :].to(feat.dtype)
+                feat = feat + self.cams_embeds[:, None, None, :].to(feat.dtype)
+            feat = feat + self.level_embeds[None, None, lvl:lvl + 1, :].to(
+                feat.dtype)
             spatial_shapes.append((h, w))
             feat_flatten.append(feat)
         feat_flatten = torch.cat(feat_flatten, 2).permute(0, 2, 1, 3)
@@ -218,7 +216,8 @@ class PaverPerceptionTransformer(BaseModule):
         # Each sample normalises by its own first camera (VAD: sample 0's).
         img_hw = torch.tensor(
             [_first_camera_hw(m['img_shape']) for m in img_metas],
-            dtype=torch.float32, device=device)
+            dtype=torch.float32,
+            device=device)
 
         return self.encoder(
             bev_queries,

@@ -10,9 +10,12 @@ import torch
 from torch import Tensor
 
 
-def ms_deform_attn(value: Tensor, spatial_shapes: Tensor,
-                   level_start_index: Tensor, sampling_locations: Tensor,
-                   attention_weights: Tensor, im2col_step: int = 64) -> Tensor:
+def ms_deform_attn(value: Tensor,
+                   spatial_shapes: Tensor,
+                   level_start_index: Tensor,
+                   sampling_locations: Tensor,
+                   attention_weights: Tensor,
+                   im2col_step: int = 64) -> Tensor:
     """Multi-scale deformable attention on whichever device the inputs are.
 
     Args:
@@ -36,8 +39,8 @@ def ms_deform_attn(value: Tensor, spatial_shapes: Tensor,
             MultiScaleDeformableAttnFunction
         with torch.autocast(device_type='cuda', enabled=False):
             return MultiScaleDeformableAttnFunction.apply(
-                value.float().contiguous(), spatial_shapes,
-                level_start_index, sampling_locations.float().contiguous(),
+                value.float().contiguous(), spatial_shapes, level_start_index,
+                sampling_locations.float().contiguous(),
                 attention_weights.float().contiguous(), im2col_step)
     from mmcv.ops.multi_scale_deform_attn import \
         multi_scale_deformable_attn_pytorch

@@ -68,12 +68,13 @@ class PaverMSDeformableAttention3D(BaseModule):
         """VAD's init: offsets on a ring of 8 directions, zero weights."""
         constant_init(self.sampling_offsets, 0.)
         thetas = torch.arange(
-            self.num_heads, dtype=torch.float32) * (2.0 * math.pi /
-                                                    self.num_heads)
+            self.num_heads,
+            dtype=torch.float32) * (2.0 * math.pi / self.num_heads)
         grid_init = torch.stack([thetas.cos(), thetas.sin()], -1)
         grid_init = (grid_init / grid_init.abs().max(-1, keepdim=True)[0])
-        grid_init = grid_init.view(self.num_heads, 1, 1, 2).repeat(
-            1, self.num_levels, self.num_points, 1)
+        grid_init = grid_init.view(self.num_heads, 1, 1,
+                                   2).repeat(1, self.num_levels,
+                                             self.num_points, 1)
         for i in range(self.num_points):
             grid_init[:, :, i, :] *= i + 1
         self.sampling_offsets.bias.data = grid_init.view(-1).to(
@@ -141,14 +142,16 @@ class PaverMSDeformableAttention3D(BaseModule):
         sampling_offsets = sampling_offsets / \
             offset_normalizer[None, None, None, :, None, :]
         # Points p = i * D + z sit around pillar point z (VAD's layout).
-        sampling_offsets = sampling_offsets.view(
-            bs, num_query, self.num_heads, self.num_levels,
-            self.num_points // num_z, num_z, 2)
+        sampling_offsets = sampling_offsets.view(bs, num_query, self.num_heads,
+                                                 self.num_levels,
+                                                 self.num_points // num_z,
+                                                 num_z, 2)
         sampling_locations = reference_points[:, :, None, None, None, :, :] \
             + sampling_offsets
-        sampling_locations = sampling_locations.view(
-            bs, num_query, self.num_heads, self.num_levels, self.num_points,
-            2)
+        sampling_locations = sampling_locations.view(bs, num_query,
+                                                     self.num_heads,
+                                                     self.num_levels,
+                                                     self.num_points, 2)
 
         output = ms_deform_attn(value, spatial_shapes, level_start_index,
                                 sampling_locations, attention_weights,

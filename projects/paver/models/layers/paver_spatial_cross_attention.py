@@ -103,8 +103,9 @@ class PaverSpatialCrossAttention(BaseModule):
         # Stable sort puts the seen query indices first, in ascending order.
         order = torch.sort(
             (~seen).to(torch.uint8), dim=-1, stable=True)[1][..., :max_len]
-        slot_valid = (torch.arange(max_len, device=query.device)
-                      < counts[..., None])  # (B, N, max_len)
+        slot_valid = (
+            torch.arange(max_len, device=query.device) < counts[..., None]
+        )  # (B, N, max_len)
 
         index_q = order.unsqueeze(-1).expand(-1, -1, -1, embed_dims)
         queries_rebatch = torch.gather(
@@ -120,11 +121,11 @@ class PaverSpatialCrossAttention(BaseModule):
         queries = self.deformable_attention(
             query=queries_rebatch.reshape(bs * num_cams, max_len, embed_dims),
             value=value,
-            reference_points=ref_rebatch.reshape(bs * num_cams, max_len,
-                                                 num_z, 2),
+            reference_points=ref_rebatch.reshape(bs * num_cams, max_len, num_z,
+                                                 2),
             spatial_shapes=spatial_shapes,
-            level_start_index=level_start_index).view(
-                bs, num_cams, max_len, embed_dims)
+            level_start_index=level_start_index).view(bs, num_cams, max_len,
+                                                      embed_dims)
 
         # Scatter back (padding slots add zero) and sum over cameras.
         queries = queries * slot_valid[..., None]

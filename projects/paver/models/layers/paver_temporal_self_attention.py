@@ -86,8 +86,8 @@ class PaverTemporalSelfAttention(BaseModule):
         """VAD's init: offsets on a ring of 8 directions, zero weights."""
         constant_init(self.sampling_offsets, 0.)
         thetas = torch.arange(
-            self.num_heads, dtype=torch.float32) * (2.0 * math.pi /
-                                                    self.num_heads)
+            self.num_heads,
+            dtype=torch.float32) * (2.0 * math.pi / self.num_heads)
         grid_init = torch.stack([thetas.cos(), thetas.sin()], -1)
         grid_init = (grid_init / grid_init.abs().max(-1, keepdim=True)[0])
         grid_init = grid_init.view(self.num_heads, 1, 1, 2).repeat(
@@ -134,8 +134,8 @@ class PaverTemporalSelfAttention(BaseModule):
         bs, num_query, embed_dims = query.shape
         if value is None:
             # Before query_pos is added: VAD's no-prev-BEV behaviour.
-            value = torch.stack([query, query], 1).reshape(
-                bs * 2, num_query, embed_dims)
+            value = torch.stack([query, query],
+                                1).reshape(bs * 2, num_query, embed_dims)
         if identity is None:
             identity = query
         if query_pos is not None:
@@ -158,14 +158,16 @@ class PaverTemporalSelfAttention(BaseModule):
                               self.num_heads, -1)
 
         sampling_offsets = self.sampling_offsets(query).view(
-            bs, num_query, self.num_heads, self.num_bev_queue,
-            self.num_levels, self.num_points, 2)
+            bs, num_query, self.num_heads, self.num_bev_queue, self.num_levels,
+            self.num_points, 2)
         attention_weights = self.attention_weights(query).view(
             bs, num_query, self.num_heads, self.num_bev_queue,
             self.num_levels * self.num_points).softmax(-1)
-        attention_weights = attention_weights.view(
-            bs, num_query, self.num_heads, self.num_bev_queue,
-            self.num_levels, self.num_points)
+        attention_weights = attention_weights.view(bs, num_query,
+                                                   self.num_heads,
+                                                   self.num_bev_queue,
+                                                   self.num_levels,
+                                                   self.num_points)
         # (B, Q, heads, queue, ...) -> (B * queue, Q, heads, ...)
         attention_weights = attention_weights.permute(
             0, 3, 1, 2, 4, 5).reshape(bs * self.num_bev_queue, num_query,
