@@ -12,7 +12,8 @@ from pyquaternion import Quaternion
 
 from mmdet3d.registry import DATASETS
 from projects.paver.structures import B2D_CAMERA_ORDER
-from .paver_nuscenes_dataset import _pad44, _speed_problem
+from .ego_speed import assign_speed, speed_problem
+from .paver_nuscenes_dataset import _pad44
 
 SPEED_SOURCES = ('ego_vel', 'ego_pose', 'default')
 
@@ -99,7 +100,7 @@ class PaverB2DDataset(BaseDataset):
                  check_files: bool = True,
                  test_mode: bool = False,
                  **kwargs) -> None:
-        problem = _speed_problem(default_speed, max_speed)
+        problem = speed_problem(default_speed, max_speed)
         if problem:
             raise ValueError(f'PaverB2DDataset: default_speed is {problem}')
         if not frame_rate > 0:
@@ -189,7 +190,7 @@ class PaverB2DDataset(BaseDataset):
                 speed = speed.item()
             if speed is not None:
                 try:
-                    _speed_problem(speed, self.max_speed)
+                    speed_problem(speed, self.max_speed)
                 except TypeError as err:
                     raise TypeError(f'{self.ann_file}: frame {token}: '
                                     f'ego_vel[0]: {err}') from None
@@ -247,38 +248,13 @@ class PaverB2DDataset(BaseDataset):
                 (n['token']
                  for n in neighbours if n['frame_idx'] > sample['frame_idx']),
                 '')
-            speed, skipped = sample.pop('_speed'), []
-            if speed is None:
-                skipped.append('ego_vel missing (None: the speedometer '
-                               'returned nothing)')
-            else:
-                problem = _speed_problem(speed, self.max_speed)
-                if not problem:
-                    sample.update(
-                        ego_speed=float(speed),
-                        speed_source='ego_vel',
-                        speed_fallback='')
-                    continue
-                skipped.append(f'ego_vel[0] {problem}')
-            speeds = []
-            for other in neighbours:
-                dt = abs(other['timestamp'] - sample['timestamp'])
-                if 0 < dt <= self.max_pose_gap:
-                    dxy = (
-                        other['ego2global'][:2, 3] -
-                        sample['ego2global'][:2, 3])
-                    speeds.append(float(np.linalg.norm(dxy)) / dt)
-            pose_speed = float(np.mean(speeds)) if speeds else None
-            problem = ('' if pose_speed is None else _speed_problem(
-                pose_speed, self.max_speed))
-            if pose_speed is not None and not problem:
-                sample.update(ego_speed=pose_speed, speed_source='ego_pose')
-            else:
-                if problem:
-                    skipped.append(f'ego_pose {problem}')
-                sample.update(
-                    ego_speed=self.default_speed, speed_source='default')
-            sample['speed_fallback'] = '; '.join(skipped)
+            speed = sample.pop('_speed')
+            missing = ('ego_vel missing (None: the speedometer returned '
+                       'nothing)', ) if speed is None else ()
+            measured = None if speed is None else ('ego_vel', 'ego_vel[0]',
+                                                   speed)
+            assign_speed(sample, measured, neighbours, self.max_pose_gap,
+                         self.default_speed, self.max_speed, missing)
 
     # ------------------------------------------------------------------ get
     def get_data_info(self, idx: int) -> dict:

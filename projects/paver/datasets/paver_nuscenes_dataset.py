@@ -12,31 +12,10 @@ from pyquaternion import Quaternion
 
 from mmdet3d.registry import DATASETS
 from projects.paver.structures import VAD_CAMERA_ORDER
+from .ego_speed import assign_speed, speed_problem
 from .samplers import split_epoch_index
 
 SPEED_SOURCES = ('can_bus', 'ego_pose', 'default')
-
-
-def _speed_problem(value: object, max_speed: float) -> str:
-    """Why ``value`` is not a usable ego speed (m/s); '' when it is.
-
-    Raises:
-        TypeError: for a value that is not a real number (a string, None,
-            a bool): the info file is corrupt, no fallback hides that.
-    """
-    if isinstance(value, (bool, str, bytes)) or not isinstance(
-            value, (int, float, np.integer, np.floating)):
-        raise TypeError(f'a speed must be a real number, got {value!r} '
-                        f'({type(value).__name__})')
-    value = float(value)
-    if not np.isfinite(value):
-        return f'not finite ({value})'
-    if value < 0:
-        return f'negative ({value:g} m/s: reversing)'
-    if value > max_speed:
-        return f'implausible ({value:g} m/s > max_speed {max_speed:g})'
-    return ''
-
 
 _FORMAT_HELP = (
     "expected either VAD's info format, dict(infos=[...], metadata=...) as "
@@ -150,7 +129,7 @@ class PaverNuScenesDataset(BaseDataset):
                  check_files: bool = True,
                  test_mode: bool = False,
                  **kwargs) -> None:
-        problem = _speed_problem(default_speed, max_speed)
+        problem = speed_problem(default_speed, max_speed)
         if problem:
             raise ValueError(f'PaverNuScenesDataset: default_speed is '
                              f'{problem}')
@@ -273,7 +252,7 @@ class PaverNuScenesDataset(BaseDataset):
             if isinstance(speed, np.ndarray) and speed.shape == ():
                 speed = speed.item()
             try:
-                _speed_problem(speed, self.max_speed)
+                speed_problem(speed, self.max_speed)
             except TypeError as err:
                 raise TypeError(f'{self.ann_file}: sample {token}: {key}: '
                                 f'{err}') from None
@@ -338,17 +317,8 @@ class PaverNuScenesDataset(BaseDataset):
         for rank, idx in enumerate(order):
             sample = samples[idx]
             can_speed = sample.pop('_can_speed')
-            skipped = []
-            if can_speed is not None:
-                key, value = can_speed
-                problem = _speed_problem(value, self.max_speed)
-                if not problem:
-                    sample.update(
-                        ego_speed=float(value),
-                        speed_source='can_bus',
-                        speed_fallback='')
-                    continue
-                skipped.append(f'can_bus ({key}) {problem}')
+            measured = None if can_speed is None else (
+                'can_bus', f'can_bus ({can_speed[0]})', can_speed[1])
             neighbours = [
                 by_token.get(sample['prev']),
                 by_token.get(sample['next'])
@@ -359,26 +329,8 @@ class PaverNuScenesDataset(BaseDataset):
                     if 0 <= j < len(order) and samples[order[j]]['scene_token']
                     == sample['scene_token']
                 ]
-            speeds = []
-            for other in neighbours:
-                if other is None:
-                    continue
-                dt = abs(other['timestamp'] - sample['timestamp'])
-                if 0 < dt <= self.max_pose_gap:
-                    dxy = other['ego2global'][:2, 3] - sample['ego2global'][:2,
-                                                                            3]
-                    speeds.append(float(np.linalg.norm(dxy)) / dt)
-            pose_speed = float(np.mean(speeds)) if speeds else None
-            problem = ('' if pose_speed is None else _speed_problem(
-                pose_speed, self.max_speed))
-            if pose_speed is not None and not problem:
-                sample.update(ego_speed=pose_speed, speed_source='ego_pose')
-            else:
-                if problem:
-                    skipped.append(f'ego_pose {problem}')
-                sample.update(
-                    ego_speed=self.default_speed, speed_source='default')
-            sample['speed_fallback'] = '; '.join(skipped)
+            assign_speed(sample, measured, neighbours, self.max_pose_gap,
+                         self.default_speed, self.max_speed)
 
     # ------------------------------------------------------------------ get
     def get_data_info(self, idx: int) -> dict:
