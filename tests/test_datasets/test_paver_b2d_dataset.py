@@ -349,3 +349,13 @@ def test_full_training_pipeline_from_the_registry(b2d_demo):  # noqa: F811
     assert sample.metainfo['token'].endswith('/00000')
     assert sample.metainfo['speed_source'] == 'ego_vel'
     assert len(sample.metainfo['lidar2img']) == 6
+
+
+def test_epoch_encoded_indices_give_the_epoch(b2d_demo):  # noqa: F811
+    """PaverEpochSampler's indices carry the epoch into the sample, which
+    seeds the training-mode action noise."""
+    dataset = _dataset(b2d_demo)
+    n = len(dataset)
+    plain, later = dataset.get_data_info(1), dataset.get_data_info(2 * n + 1)
+    assert plain['epoch'] == 0 and later['epoch'] == 2
+    assert later['token'] == plain['token']

@@ -14,6 +14,7 @@ from mmdet3d.registry import DATASETS
 from projects.paver.structures import B2D_CAMERA_ORDER
 from .ego_speed import assign_speed, speed_problem
 from .paver_nuscenes_dataset import _pad44
+from .samplers import split_epoch_index
 
 SPEED_SOURCES = ('ego_vel', 'ego_pose', 'default')
 
@@ -258,13 +259,18 @@ class PaverB2DDataset(BaseDataset):
 
     # ------------------------------------------------------------------ get
     def get_data_info(self, idx: int) -> dict:
-        """Frame ``idx`` with the list-form keys the transforms read.
+        """Frame ``idx`` with the list-form keys the transforms read, and
+        ``epoch`` (int): the training epoch when ``idx`` comes from
+        :class:`PaverEpochSampler` (``epoch * len(self) + i``), else 0.
 
         Raises:
             FileNotFoundError: With ``check_files``, when the sweep or an
                 image is missing; the message names the file and the frame.
         """
+        # PaverEpochSampler encodes the epoch in the index.
+        epoch, idx = split_epoch_index(idx, len(self))
         info = super().get_data_info(idx)
+        info['epoch'] = epoch
         if self.check_files:
             paths = [('LiDAR sweep', info['lidar_path'])
                      ] + [(f'{cam} image', cam_info['img_path'])
