@@ -112,18 +112,28 @@ _VAD_BASE_B2D_NOTES = (
     'prepare_B2D.py\'s order (FRONT, FRONT_LEFT, FRONT_RIGHT, BACK, '
     'BACK_LEFT, BACK_RIGHT), not nuScenes\'')
 
+# The encoders several targets share: VAD-Tiny's (also GenAD's) and
+# VAD-Base's (also Bench2DriveZoo's VAD).
+_VAD_TINY_ENCODER = EncoderSpec(
+    bev_h=100,
+    bev_w=100,
+    num_layers=3,
+    num_levels=1,
+    backbone_out_indices=(3, ))
+_VAD_BASE_ENCODER = EncoderSpec(
+    bev_h=200,
+    bev_w=200,
+    num_layers=6,
+    num_levels=4,
+    backbone_out_indices=(1, 2, 3))
+
 #: Every downstream target by name.
 TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
     DownstreamTarget(
         name='vad-tiny',
         repo='hustvl/VAD',
         config='projects/configs/VAD/VAD_tiny_e2e.py',
-        spec=EncoderSpec(
-            bev_h=100,
-            bev_w=100,
-            num_layers=3,
-            num_levels=1,
-            backbone_out_indices=(3, )),
+        spec=_VAD_TINY_ENCODER,
         inputs=InputContract(
             point_cloud_range=_NUS_RANGE, img_norm=IMAGENET_RGB,
             img_scale=0.4),
@@ -132,12 +142,7 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
         name='vad-base',
         repo='hustvl/VAD',
         config='projects/configs/VAD/VAD_base_e2e.py',
-        spec=EncoderSpec(
-            bev_h=200,
-            bev_w=200,
-            num_layers=6,
-            num_levels=4,
-            backbone_out_indices=(1, 2, 3)),
+        spec=_VAD_BASE_ENCODER,
         inputs=InputContract(
             point_cloud_range=_NUS_RANGE, img_norm=IMAGENET_RGB,
             img_scale=0.8),
@@ -146,12 +151,7 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
         name='genad',
         repo='wzzheng/GenAD',
         config='projects/configs/GenAD/GenAD_config.py',
-        spec=EncoderSpec(
-            bev_h=100,
-            bev_w=100,
-            num_layers=3,
-            num_levels=1,
-            backbone_out_indices=(3, )),
+        spec=_VAD_TINY_ENCODER,
         inputs=InputContract(
             point_cloud_range=_NUS_RANGE, img_norm=IMAGENET_RGB,
             img_scale=0.4),
@@ -176,12 +176,7 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
         name='vad-base-b2d',
         repo=_B2DZOO,
         config='adzoo/vad/configs/VAD/VAD_base_e2e_b2d.py',
-        spec=EncoderSpec(
-            bev_h=200,
-            bev_w=200,
-            num_layers=6,
-            num_levels=4,
-            backbone_out_indices=(1, 2, 3)),
+        spec=_VAD_BASE_ENCODER,
         inputs=InputContract(
             point_cloud_range=_NUS_RANGE,
             img_norm=IMAGENET_RGB,
