@@ -1,6 +1,7 @@
 """mmdet3d's ``LoadMultiViewImageFromFiles`` with errors that name a bad
 image file."""
-from typing import List
+import os.path as osp
+from typing import List, Tuple
 
 import mmcv
 from mmengine.fileio import get
@@ -48,14 +49,31 @@ class PaverLoadMultiViewImageFromFiles(LoadMultiViewImageFromFiles):
         token = results.get('token', '?')
         for cam, cam_item in results['images'].items():
             path = cam_item['img_path']
-            data = get(path, backend_args=self.backend_args)
             where = f'{cam} image of sample {token}: {path}'
-            if data[:2] == _JPEG_SOI and _JPEG_EOI not in data[-64:]:
-                return (f'{where}: truncated JPEG ({len(data)} bytes, no '
+            if decode:
+                data = get(path, backend_args=self.backend_args)
+                head, tail, size = data[:2], data[-64:], len(data)
+            else:
+                head, tail, size = self._ends(path)
+            if head == _JPEG_SOI and _JPEG_EOI not in tail:
+                return (f'{where}: truncated JPEG ({size} bytes, no '
                         'end-of-image marker)')
             if decode and mmcv.imfrombytes(data, flag=self.color_type) is None:
-                return f'{where}: not a readable image ({len(data)} bytes)'
+                return f'{where}: not a readable image ({size} bytes)'
         return ''
+
+    def _ends(self, path: str) -> Tuple[bytes, bytes, int]:
+        """First 2 and last 64 bytes and the size of an image file: all the
+        byte check needs, so a local file is not read twice per sample
+        (mmdet3d reads it whole right after); other backends are read."""
+        if self.backend_args is None and osp.isfile(path):
+            size = osp.getsize(path)
+            with open(path, 'rb') as f:
+                head = f.read(2)
+                f.seek(max(size - 64, 0))
+                return head, f.read(), size
+        data = get(path, backend_args=self.backend_args)
+        return data[:2], data[-64:], len(data)
 
     def transform(self, results: dict) -> dict:
         error = self._image_error(results, decode=False)
