@@ -6,8 +6,8 @@ Measures (median of many repeats after warm-up, milliseconds):
   local ground and traversal) at 100 x 100 and 200 x 200;
 - a plain exact traversal of the same rays in the same run, interleaved
   with the kernel call by call: every cast ray of ``classify_returns`` traced
-  in full from the sensor, cell by cell (``_trace_all_plain``, the same map),
-  and the ratio kernel / plain traversal;
+  in full from the sensor, cell by cell (:func:`plain_traversal`, the same
+  map), and the ratio kernel / plain traversal;
 - a straightforward numpy baseline of the same map in the same run: the same
   valid-return and local-ground rules in vectorised numpy, rays marked by
   sampling every half of the smaller cell side (clipped to the grid) instead
@@ -24,9 +24,9 @@ Usage (from the project root)::
 
 The two grids are the VAD-Tiny and VAD-Base model configs' ``bev_grid``.
 
-Goals (issue 3): evidence map <= 2 ms at 100 x 100 and <= 5 ms at 200 x 200
-on one core, >= 50x the numpy baseline; (issue 11) the whole kernel no slower
-than the plain traversal of its rays.
+Goals: evidence map <= 2 ms at 100 x 100 and <= 5 ms at 200 x 200 on one
+core, >= 50x the numpy baseline, and the whole kernel no slower than the plain
+traversal of its rays.
 
 Threads: ``NUMBA_NUM_THREADS=1`` and the BLAS variables are set before numpy
 and numba load; the kernels are not ``parallel``, so no numba threading
@@ -42,6 +42,7 @@ for _var in ('OMP_NUM_THREADS', 'MKL_NUM_THREADS', 'OPENBLAS_NUM_THREADS',
 import argparse  # noqa: E402
 import glob  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import os.path as osp  # noqa: E402
 import pickle  # noqa: E402
 import subprocess  # noqa: E402
@@ -51,8 +52,10 @@ import time  # noqa: E402
 from typing import Callable, Dict, Optional, Tuple  # noqa: E402
 
 import numpy as np  # noqa: E402
+from numba import njit  # noqa: E402
 from terminaltables import GithubFlavoredMarkdownTable  # noqa: E402
 
+import projects.paver.ops.ray_traversal as traversal  # noqa: E402
 from projects.paver.ops.return_rules import ReturnRules  # noqa: E402
 from projects.paver.structures import BEVGrid  # noqa: E402
 
@@ -83,6 +86,21 @@ def load_sweep(data_dir: str) -> Tuple[np.ndarray, dict]:
     with open(infos[0], 'rb') as f:
         info = pickle.load(f)['data_list'][0]
     return np.fromfile(paths[0], np.float32).reshape(-1, 5), info
+
+
+# -------------------------------------------------------- plain traversal
+@njit(nogil=True)
+def plain_traversal(u: np.ndarray, v: np.ndarray, codes: np.ndarray, u0: float,
+                    v0: float, h: int, w: int) -> np.ndarray:
+    """Every cast ray traced in full from the sensor (cell units), then the
+    endpoint marks: the map of ``build_evidence_map`` without its FREE-disk
+    shortcut."""
+    grid = np.zeros((h, w), dtype=np.uint8)  # UNKNOWN
+    for i in range(u.shape[0]):
+        if codes[i] != traversal.RETURN_SKIP:
+            traversal.trace_segment(grid, u0, v0, u[i], v[i], 0.0, math.inf)
+    traversal.mark_endpoints(grid, u, v, codes)
+    return grid
 
 
 # ----------------------------------------------------------- numpy baseline
@@ -360,20 +378,19 @@ def main() -> None:
                                                     PaverActionTargets)
     points = LiDARPoints(torch.from_numpy(sweep), points_dim=5)
 
-    from projects.paver.ops.evidence_map import (_trace_all_plain,
-                                                 classify_returns)
+    from projects.paver.ops.evidence_map import classify_returns
     rows = []
     for grid in grids:
         u, v, codes, _ = classify_returns(sweep, grid)
         (u0, ), (v0, ) = grid.to_cell_units(np.zeros(1), np.zeros(1))
         kernel, plain = paired_median_ms(
-            (lambda: build_evidence_map(sweep, grid), lambda: _trace_all_plain(
+            (lambda: build_evidence_map(sweep, grid), lambda: plain_traversal(
                 u, v, codes, float(u0), float(v0), grid.h, grid.w)),
             args.repeats, args.warmup)
         if not np.array_equal(
                 build_evidence_map(sweep, grid),
-                _trace_all_plain(u, v, codes, float(u0), float(v0), grid.h,
-                                 grid.w)):
+                plain_traversal(u, v, codes, float(u0), float(v0), grid.h,
+                                grid.w)):
             raise AssertionError('kernel and plain traversal differ')
         base = median_ms(lambda: numpy_evidence_map(sweep, grid),
                          args.baseline_repeats, 1)

@@ -3,29 +3,26 @@
 Against the exact rational reference of ``exact_traversal`` (the crossing
 definition in Fractions, computed over one common denominator and checked
 against the plain Fraction form; not the kernel's arithmetic) on a
-tie-stress set of more than
-20,000 rays at the VAD-Tiny and VAD-Base grids, ray by ray, in both
-directions (the kernel traces most rays from their endpoint back), and as
-whole maps through the public ``trace_evidence``. Hand-built cases pin the
+tie-stress set of more than 20,000 rays at the VAD-Tiny and VAD-Base grids,
+ray by ray, in both directions (the kernel traces most rays from their
+endpoint back), and as whole maps through the public ``trace_evidence`` and
+through a plain traversal of every ray in full. Hand-built cases pin the
 two tie rules: through a lattice point a ray goes diagonally, and a ray
-ending exactly on a grid line does not enter the cell beyond it. The
-kernel before this test (crossing times ``(k - a0) * (1 / da)``) fails
-them: it differs from the reference on 1,825 of the 20,800 stress rays
-(at least 107 per grid and origin), and on all but one hand-built case.
-Sub-ulp near misses (rays one ulp off a lattice point): the kernel's
-near-tie predicate is exact, so 0 of them differ.
+ending exactly on a grid line does not enter the cell beyond it; float
+crossing times ``(k - a0) * (1 / da)`` alone get them wrong. Sub-ulp near
+misses (rays one ulp off a lattice point) need the exact near-tie
+predicate: none of them may differ.
 """
 import math
 
 import numpy as np
 import pytest
 
-from projects.paver.ops.evidence_map import (FREE, OCCUPIED, RETURN_GROUND,
-                                             RETURN_OBSTACLE, UNKNOWN,
-                                             _exact_cross_sign,
-                                             _trace_all_plain, _trace_segment,
-                                             trace_evidence)
-from projects.paver.structures import BEVGrid
+from projects.paver.ops.ray_traversal import (RETURN_GROUND, RETURN_OBSTACLE,
+                                              RETURN_SKIP, _exact_cross_sign,
+                                              mark_endpoints, trace_evidence,
+                                              trace_segment)
+from projects.paver.structures import FREE, OCCUPIED, UNKNOWN, BEVGrid
 from tests.test_ops.exact_traversal import (crossed_cells_exact,
                                             crossed_cells_fraction,
                                             exact_evidence_map)
@@ -84,8 +81,18 @@ def stress_rays(grid, origin):
 
 def _kernel_cells(u0, v0, u1, v1, hw):
     grid = np.zeros(hw, np.uint8)
-    _trace_segment(grid, u0, v0, u1, v1, 0.0, math.inf)
+    trace_segment(grid, u0, v0, u1, v1, 0.0, math.inf)
     return set(map(tuple, np.argwhere(grid == FREE).tolist()))
+
+
+def plain_trace(u, v, codes, u0, v0, h, w):
+    """The plain traversal: every cast ray in full from the sensor, then the
+    endpoint marks (the map ``trace_evidence`` must equal)."""
+    grid = np.zeros((h, w), np.uint8)
+    for i in np.flatnonzero(codes != RETURN_SKIP):
+        trace_segment(grid, u0, v0, u[i], v[i], 0.0, math.inf)
+    mark_endpoints(grid, u, v, codes)
+    return grid
 
 
 @pytest.fixture(scope='module')
@@ -128,7 +135,7 @@ def test_stress_maps_match_the_exact_reference():
             np.testing.assert_array_equal(
                 trace_evidence(e[:, 0], e[:, 1], codes, origin, hw), ref)
             np.testing.assert_array_equal(
-                _trace_all_plain(e[:, 0], e[:, 1], codes, *origin, *hw), ref)
+                plain_trace(e[:, 0], e[:, 1], codes, *origin, *hw), ref)
 
 
 def _cell_distance(origin, cells):
@@ -160,11 +167,11 @@ def test_cut_rays_skip_only_cells_in_the_disk(radius):
             for cut in ('forward', 'reverse'):
                 g = np.zeros(hw, np.uint8)
                 if cut == 'forward':
-                    _trace_segment(g, *origin, u1, v1, radius / length,
-                                   math.inf)
+                    trace_segment(g, *origin, u1, v1, radius / length,
+                                  math.inf)
                 else:
-                    _trace_segment(g, u1, v1, *origin, 0.0,
-                                   1.0 - radius / length)
+                    trace_segment(g, u1, v1, *origin, 0.0,
+                                  1.0 - radius / length)
                 cells = set(map(tuple, np.argwhere(g == FREE).tolist()))
                 assert cells <= ref, (origin, (u1, v1), cut)
                 left_out = _cell_distance(origin, ref - cells)
@@ -176,9 +183,8 @@ def test_sub_ulp_near_misses():
     """Rays nudged one ulp off a lattice point miss it by less than an ulp:
     the exact answer then frees one side cell, which rounding alone cannot
     see. The kernel's near-tie predicate is exact, so none of them may
-    differ from the reference (0 near-misses remain; docs/method.md). All
-    60 are true near misses; the kernel before this test got 20 of them
-    wrong traced from the nudged end back to the sensor."""
+    differ from the reference, traced either way (docs/method.md). All 60
+    are true near misses."""
     hw = (200, 200)
     origin = (100.0, 100.0)
     pts = np.array([(100.0 + a * k, 100.0 + b * k)
@@ -243,7 +249,7 @@ def test_ray_through_a_lattice_point_goes_diagonally():
     # 25 / 35 == 45 / 63: the ray (100, 100) -> (135, 163) passes the
     # lattice point (125, 145); 25 * (1 / 35) = 0.7142857142857143 but
     # 45 * (1 / 63) = 0.7142857142857142, so reciprocal crossing times
-    # freed the side cell (145, 124).
+    # alone would free the side cell (145, 124).
     grid = trace_evidence(
         np.array([135.0]), np.array([163.0]),
         np.array([RETURN_GROUND], np.int8), (100.0, 100.0), (200, 200))
@@ -267,7 +273,7 @@ def test_ray_through_a_lattice_point_goes_diagonally():
 def test_ray_ending_on_a_grid_line_does_not_enter_the_next_cell(
         end, origin, beyond, cell):
     # |du| = 49: 49 * (1 / 49) = 0.9999999999999999 < 1, so reciprocal
-    # crossing times stepped over the end line.
+    # crossing times alone would step over the end line.
     u, v = np.array([end[0]]), np.array([end[1]])
     grid = trace_evidence(u, v, np.array([RETURN_OBSTACLE], np.int8), origin,
                           (100, 100))

@@ -1,4 +1,4 @@
-"""ReturnRules: defaults, the kernels' positional tuple, checks, and that
+"""ReturnRules: defaults, the kernels' named record, checks, and that
 the rules object changes nothing in the evidence map."""
 import dataclasses
 
@@ -14,7 +14,7 @@ from projects.paver.structures import BEVGrid
 GRID = BEVGrid((-15.0, -30.0, -2.0, 15.0, 30.0, 2.0), (100, 100))
 
 
-def test_defaults_and_kernel_tuple_order():
+def test_defaults_and_kernel_record():
     rules = ReturnRules()
     assert rules.to_dict() == dict(
         min_range=2.0,
@@ -24,9 +24,19 @@ def test_defaults_and_kernel_tuple_order():
         ground_cell=1.0,
         ground_max_slope=0.06,
         ground_margin=10.0)
-    # The order of _classify's arguments after the sensor origin.
-    assert rules.kernel_args(80, 50) == (2.0, (-1.0, -1.8, 1.0, 2.7), 0.3, 2.0,
-                                         1.0, 10.0, 80, 50, 0.06)
+    # Every field by name, the ground grid's shape added, plain numbers.
+    kernel = rules.kernel_rules(80, 50)
+    assert kernel._asdict() == dict(
+        min_range=2.0,
+        self_box=(-1.0, -1.8, 1.0, 2.7),
+        obstacle_height=0.3,
+        max_height=2.0,
+        ground_cell=1.0,
+        ground_margin=10.0,
+        ground_rows=80,
+        ground_cols=50,
+        ground_max_slope=0.06)
+    assert type(kernel.ground_rows) is int and type(kernel.min_range) is float
     with pytest.raises(dataclasses.FrozenInstanceError):
         rules.min_range = 1.0
 

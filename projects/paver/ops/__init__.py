@@ -7,8 +7,9 @@ from .action_rollout import (control_families, ego_poses_to_lidar,
                              rollout_controls, tile_controls)
 from .action_targets import action_targets, lateral_query_points, query_cells
 from .evidence_map import (FREE, OCCUPIED, UNKNOWN, build_evidence_map,
-                           classify_returns, trace_evidence)
+                           classify_returns)
 from .ground_estimate import lowest_return_ground, slope_limited_envelope
+from .ray_traversal import trace_evidence
 from .return_rules import ReturnRules
 
 __all__ = [

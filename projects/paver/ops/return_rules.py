@@ -1,14 +1,29 @@
 """Valid-return and local-ground rules of the evidence map, as one object.
 
-The numba kernels take these rules as positional scalars (numba compiles
-plain floats and tuples, not Python objects); :class:`ReturnRules` names,
-documents and checks them once and hands the kernels their tuple.
+:class:`ReturnRules` names, documents and checks the rules once; the numba
+kernels take them as a :class:`KernelRules` named tuple (numba compiles
+named tuples of plain numbers, not dataclasses).
 """
 import math
 from dataclasses import dataclass, fields
-from typing import Any, Mapping, Optional, Tuple, Union
+from typing import Any, Mapping, NamedTuple, Optional, Tuple, Union
 
-__all__ = ['ReturnRules', 'RulesLike']
+__all__ = ['ReturnRules', 'KernelRules', 'RulesLike']
+
+
+class KernelRules(NamedTuple):
+    """The rules as the numba kernels read them: :class:`ReturnRules`' fields
+    as plain floats plus the shape of the coarse ground grid."""
+
+    min_range: float
+    self_box: Tuple[float, float, float, float]
+    obstacle_height: float
+    max_height: float
+    ground_cell: float
+    ground_margin: float
+    ground_rows: int
+    ground_cols: int
+    ground_max_slope: float
 
 
 @dataclass(frozen=True)
@@ -131,8 +146,8 @@ class ReturnRules:
         raise ValueError('ReturnRules.build: expected None, a dict or '
                          f'ReturnRules, got {rules!r}')
 
-    def kernel_args(self, ground_rows: int, ground_cols: int) -> tuple:
-        """The positional rule arguments of the numba kernels.
+    def kernel_rules(self, ground_rows: int, ground_cols: int) -> KernelRules:
+        """The rules for the numba kernels.
 
         Args:
             ground_rows, ground_cols (int): Shape of the coarse ground grid
@@ -140,13 +155,19 @@ class ReturnRules:
                 of the BEV grid with ``ground_cell`` and ``ground_margin``).
 
         Returns:
-            tuple: ``(min_range, self_box, obstacle_height, max_height,
-            ground_cell, ground_margin, ground_rows, ground_cols,
-            ground_max_slope)``, the order of the kernels' arguments.
+            KernelRules: Every field of these rules plus the ground grid's
+            shape.
         """
-        return (self.min_range, self.self_box, self.obstacle_height,
-                self.max_height, self.ground_cell, self.ground_margin,
-                int(ground_rows), int(ground_cols), self.ground_max_slope)
+        return KernelRules(
+            min_range=self.min_range,
+            self_box=self.self_box,
+            obstacle_height=self.obstacle_height,
+            max_height=self.max_height,
+            ground_cell=self.ground_cell,
+            ground_margin=self.ground_margin,
+            ground_rows=int(ground_rows),
+            ground_cols=int(ground_cols),
+            ground_max_slope=self.ground_max_slope)
 
     def to_dict(self) -> dict:
         """The config form: every field by name."""
