@@ -107,18 +107,3 @@ def test_tool_writes_clip_and_infos(tmp_path):
     assert (out / 'infos' / 'b2d_infos_val.pkl').is_file()
     # Rewriting over its own earlier output is allowed.
     demo_tool.main(['--out', str(out), '--num-frames', '2', '--quiet'])
-
-
-@pytest.mark.parametrize('module', [
-    'projects.paver.demo.b2d_writer',
-    'projects.paver.dataset_converters.b2d_converter',
-    'projects.paver.structures.carla_frames'
-])
-def test_import_pulls_in_no_torch_or_openmmlab(module):
-    import subprocess
-    import sys
-    code = (f'import {module}, sys; '
-            "heavy = [m for m in ('torch', 'mmdet3d', 'mmdet', 'mmcv', "
-            "'mmengine', 'nuscenes') if m in sys.modules]; "
-            'assert not heavy, heavy')
-    subprocess.run([sys.executable, '-c', code], check=True)

@@ -37,10 +37,9 @@ numpy, OpenCV, pyquaternion and laspy (with the lazrs backend) only.
 """
 import gzip
 import json
-import os
 import os.path as osp
-import shutil
 import time
+from dataclasses import dataclass
 from typing import Dict, List, Tuple
 
 import cv2
@@ -52,6 +51,7 @@ from ..structures.carla_frames import (CAMERA_TO_UE4,
                                        carla_intrinsic, carla_matrix)
 from ..structures.conventions import B2D_CAMERA_ORDER
 from .camera_render import IMG_H, IMG_W, render_camera
+from .json_io import dump_json, prepare_out, to_list
 from .lidar_raycast import lidar_sweep
 from .scene_layout import (HIT_NONE, KAPPA, agent_state, box_set, build_world,
                            ego_motion, ego_pose, make_pose, road_point, rot_z,
@@ -93,10 +93,6 @@ CARLA_TYPES = {
 LANE_FOLLOW = 4  # CARLA RoadOption.LANEFOLLOW
 
 
-def _lst(a: np.ndarray) -> list:
-    return np.asarray(a, np.float64).tolist()
-
-
 def _left(pose: np.ndarray) -> np.ndarray:
     """A right-handed pose as CARLA writes it (its mirror image)."""
     return LEFT2RIGHT @ pose @ LEFT2RIGHT
@@ -127,17 +123,10 @@ def _write_laz(path: str, points: np.ndarray) -> None:
 def _prepare_out(out: str) -> None:
     """Create ``out``; a previous demo clip there is replaced, any other
     content is refused."""
-    if osp.isdir(out) and os.listdir(out):
-        if not osp.isfile(osp.join(out, META_FILE)):
-            raise FileExistsError(
-                f'--out {out} exists, is not empty and holds no {META_FILE}: '
-                'refusing to write the Bench2Drive demo into it')
-        shutil.rmtree(osp.join(out, CLIP), ignore_errors=True)
-    clip = osp.join(out, CLIP)
-    for sub in ['anno', 'lidar'] + [
-            osp.join('camera', B2D_CAMERA_FOLDERS[c]) for c in B2D_CAMERA_ORDER
-    ]:
-        os.makedirs(osp.join(clip, sub), exist_ok=True)
+    prepare_out(out, META_FILE, 'the Bench2Drive demo', lambda _: [CLIP], [
+        osp.join(CLIP, sub) for sub in ['anno', 'lidar'] +
+        [osp.join('camera', B2D_CAMERA_FOLDERS[c]) for c in B2D_CAMERA_ORDER]
+    ])
 
 
 def _box_entry(agent: dict, index: int, t: float, g_s: np.ndarray,
@@ -159,22 +148,261 @@ def _box_entry(agent: dict, index: int, t: float, g_s: np.ndarray,
         'class': cls,
         'id': str(100 + index),
         'type_id': type_id,
-        'location': _lst(actor2world[:3, 3]),
+        'location': to_list(actor2world[:3, 3]),
         'rotation': _carla_rotation(actor2world),
         'bbx_loc': [0.0, 0.0, h / 2],
-        'center': _lst(centre),
+        'center': to_list(centre),
         'extent': [length / 2, w / 2, h / 2],
-        'world_cord': _lst((_left(box2world) @ corners.T).T[:, :3]),
+        'world_cord': to_list((_left(box2world) @ corners.T).T[:, :3]),
         'semantic_tags': [10 if cls == 'vehicle' else 4],
         'num_points': int(num_points),
         'distance': float(np.linalg.norm(actor2world[:3, 3] - ego_location)),
         # CARLA's forward speed (projection of the velocity on the heading).
         'speed': float((g_s[:3, :3] @ vel_s) @ heading),
-        pose_key: _lst(np.linalg.inv(actor2world)),
+        pose_key: to_list(np.linalg.inv(actor2world)),
     }
     if cls == 'vehicle':
         entry.update(state='dynamic', color='0,0,0', brake=0.0, light_state=0)
     return entry, box2world[:3, 3]
+
+
+@dataclass
+class _Clip:
+    """The clip being written: its folder, world and rig.
+
+    ``*_raw`` are CARLA's left-handed mounts as the anno files hold them;
+    ``lidar2ego`` and ``cam2ego`` the right-handed frames the infos should
+    end up with (the tests' reference): the mirror of the CARLA mount, LiDAR
+    axes as nuScenes.
+    """
+
+    clip_dir: str
+    agents: list
+    statics: list
+    g_s: np.ndarray
+    rng: np.random.Generator
+    cam2ego_raw: Dict[str, np.ndarray]
+    intrinsics: Dict[str, np.ndarray]
+    lidar2ego_raw: np.ndarray
+    lidar2ego: np.ndarray
+    cam2ego: Dict[str, np.ndarray]
+
+
+def _open_clip(out: str, seed: int) -> _Clip:
+    """The clip's world (the demo scene's, seeded) and Bench2Drive's rig."""
+    world = build_world(seed)
+    cam2ego_raw = {
+        cam: carla_matrix(loc, (0.0, 0.0, yaw))
+        for cam, (loc, yaw, _) in CAMERA_RIG.items()
+    }
+    lidar2ego_raw = carla_matrix(LIDAR_MOUNT, (0.0, 0.0, 0.0))
+    return _Clip(
+        clip_dir=osp.join(out, CLIP),
+        agents=world['agents'],
+        statics=world['statics'],
+        g_s=scene_to_global(),
+        rng=np.random.default_rng(seed + 2000),
+        cam2ego_raw=cam2ego_raw,
+        intrinsics={
+            cam: carla_intrinsic(IMG_W, IMG_H, fov)
+            for cam, (_, _, fov) in CAMERA_RIG.items()
+        },
+        lidar2ego_raw=lidar2ego_raw,
+        lidar2ego=_left(lidar2ego_raw) @ INFO_LIDAR_TO_RIGHT_HANDED,
+        cam2ego={
+            cam: LEFT2RIGHT @ m @ CAMERA_TO_UE4
+            for cam, m in cam2ego_raw.items()
+        })
+
+
+def _write_lidar(clip: _Clip, k: int, t: float,
+                 e_scene: np.ndarray) -> Tuple[int, np.ndarray]:
+    """Ray-cast frame ``k``'s sweep in the right-handed scene and write it
+    left-handed; return its point count and every agent's points (A,)."""
+    lidar_scene = e_scene @ clip.lidar2ego
+    points, kind = lidar_sweep(
+        lidar_scene, box_set(clip.agents, clip.statics, t, lidar_scene),
+        clip.rng)
+    hit = kind != HIT_NONE  # CARLA gives no point for a ray without one
+    to_raw_ego = LEFT2RIGHT @ clip.lidar2ego
+    laz_points = (
+        points[hit, :3].astype(np.float64) @ to_raw_ego[:3, :3].T +
+        to_raw_ego[:3, 3])
+    _write_laz(osp.join(clip.clip_dir, 'lidar', f'{k:05d}.laz'), laz_points)
+    num_lidar = np.bincount(kind[kind >= 0], minlength=len(clip.agents))
+    return int(hit.sum()), num_lidar
+
+
+def _write_camera(clip: _Clip, cam: str, k: int, t: float, e_scene: np.ndarray,
+                  ego2world_raw: np.ndarray,
+                  boxes_t: dict) -> Tuple[dict, dict]:
+    """Render and write camera ``cam`` of frame ``k``; return its anno
+    ``sensors`` entry and where the renderer put each box centre."""
+    cam_scene = e_scene @ clip.cam2ego[cam]
+    K = clip.intrinsics[cam]
+    img, _, visible, _ = render_camera(cam_scene, (K[0, 0], K[0, 2], K[1, 2]),
+                                       boxes_t, len(clip.agents))
+    cv2.imwrite(
+        osp.join(clip.clip_dir, 'camera', B2D_CAMERA_FOLDERS[cam],
+                 f'{k:05d}.jpg'), img,
+        [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    cam2world_raw = ego2world_raw @ clip.cam2ego_raw[cam]
+    sensor = dict(
+        location=to_list(cam2world_raw[:3, 3]),
+        rotation=_carla_rotation(cam2world_raw),
+        intrinsic=to_list(K),
+        world2cam=to_list(np.linalg.inv(cam2world_raw)),
+        cam2ego=to_list(clip.cam2ego_raw[cam]),
+        fov=CAMERA_RIG[cam][2],
+        image_size_x=IMG_W,
+        image_size_y=IMG_H)
+    # Where the renderer put each box centre: the same pose and intrinsics
+    # it drew with, in the right-handed scene.
+    centres = np.array([agent_state(a, t)[0] for a in clip.agents])
+    in_cam = (centres - cam_scene[:3, 3]) @ cam_scene[:3, :3]
+    with np.errstate(divide='ignore', invalid='ignore'):
+        uv = in_cam[:, :2] / in_cam[:, 2:3] * K[0, 0] + K[:2, 2]
+    truth = dict(
+        pixel=to_list(uv),
+        depth=to_list(in_cam[:, 2]),
+        visible=visible.astype(int).tolist())
+    return sensor, truth
+
+
+def _ego_box(ego2world_raw: np.ndarray, ego_rotation: List[float],
+             speed: float) -> dict:
+    """The ego's anno entry (CARLA, left-handed)."""
+    return {
+        'class': 'ego_vehicle',
+        'id': EGO_ID,
+        'type_id': 'vehicle.lincoln.mkz_2020',
+        'base_type': 'car',
+        'location': to_list(ego2world_raw[:3, 3]),
+        'rotation': ego_rotation,
+        'bbx_loc': [0.0, 0.0, EGO_EXTENT[2]],
+        'center': to_list((ego2world_raw @ [0, 0, EGO_EXTENT[2], 1])[:3]),
+        'extent': list(EGO_EXTENT),
+        'semantic_tags': [10],
+        'color': '0,0,0',
+        'speed': float(speed),
+        'brake': 0.0,
+        'world2ego': to_list(np.linalg.inv(ego2world_raw)),
+    }
+
+
+def _anno(clip: _Clip, s_ego: float, speed: float, accel: float,
+          ego_location: np.ndarray, ego_rotation: List[float],
+          bounding_boxes: List[dict], sensors: Dict[str, dict]) -> dict:
+    """One frame's anno file: CARLA readings, route commands, boxes and
+    sensors."""
+    near = clip.g_s @ np.append(road_point(s_ego + 20.0, 0.0)[:2], [0, 1])
+    far = clip.g_s @ np.append(road_point(s_ego + 50.0, 0.0)[:2], [0, 1])
+    yaw = np.radians(ego_rotation[2])
+    return {
+        'x':
+        float(ego_location[0]),
+        'y':
+        float(ego_location[1]),
+        'throttle':
+        0.5 if accel > 0 else 0.3,
+        'steer':
+        float(np.arctan(KAPPA * 2.875)),
+        'brake':
+        0.0,
+        'reverse':
+        False,
+        # CARLA's compass: the heading from north (-y), i.e. yaw + 90 deg.
+        'theta':
+        float((yaw + np.pi / 2) % (2 * np.pi)),
+        'speed':
+        float(speed),
+        'x_command_far':
+        float(far[0]),
+        'y_command_far':
+        float(-far[1]),
+        'command_far':
+        LANE_FOLLOW,
+        'x_command_near':
+        float(near[0]),
+        'y_command_near':
+        float(-near[1]),
+        'command_near':
+        LANE_FOLLOW,
+        'should_brake':
+        0,
+        'only_ap_brake':
+        0,
+        'x_target':
+        float(near[0]),
+        'y_target':
+        float(-near[1]),
+        'next_command':
+        LANE_FOLLOW,
+        'weather':
+        dict(cloudiness=10.0, precipitation=0.0, sun_altitude_angle=60.0),
+        # IMU in the left-handed ego frame: y (right) and the rotation (yaw
+        # clockwise) change sign against the right-handed scene.
+        'acceleration': [float(accel), -speed * speed * KAPPA, 9.81],
+        'angular_velocity': [0.0, 0.0, -speed * KAPPA],
+        'bounding_boxes':
+        bounding_boxes,
+        'sensors':
+        sensors,
+    }
+
+
+def _write_frame(clip: _Clip, k: int) -> dict:
+    """Write frame ``k`` (sweep, cameras, anno file); return its ground
+    truth."""
+    t = k / FRAME_RATE
+    s_ego, speed, accel = ego_motion(t)
+    e_scene = ego_pose(t)
+    ego2world = clip.g_s @ e_scene  # right-handed world = the scene's global
+    ego2world_raw = _left(ego2world)
+    ego_location = ego2world_raw[:3, 3]
+    ego_rotation = _carla_rotation(ego2world_raw)
+    num_points, num_lidar = _write_lidar(clip, k, t, e_scene)
+    sensors, cams_truth = {}, {}
+    boxes_t = box_set(clip.agents, clip.statics, t)
+    for cam in B2D_CAMERA_ORDER:
+        sensors[cam], cams_truth[cam] = _write_camera(clip, cam, k, t, e_scene,
+                                                      ego2world_raw, boxes_t)
+    lidar2world_raw = ego2world_raw @ clip.lidar2ego_raw
+    sensors['LIDAR_TOP'] = dict(
+        location=to_list(lidar2world_raw[:3, 3]),
+        rotation=_carla_rotation(lidar2world_raw),
+        world2lidar=to_list(np.linalg.inv(lidar2world_raw)),
+        lidar2ego=to_list(clip.lidar2ego_raw))
+    bounding_boxes = [_ego_box(ego2world_raw, ego_rotation, speed)]
+    box_truth = []
+    for i, agent in enumerate(clip.agents):
+        entry, centre = _box_entry(agent, i, t, clip.g_s, ego_location,
+                                   num_lidar[i])
+        if entry['distance'] > BOX_RANGE:
+            continue
+        bounding_boxes.append(entry)
+        box_truth.append(
+            dict(
+                id=int(entry['id']),
+                index=i,
+                category=agent['category'],
+                centre_world=to_list(centre),
+                num_lidar_pts=int(num_lidar[i])))
+    anno = _anno(clip, s_ego, speed, accel, ego_location, ego_rotation,
+                 bounding_boxes, sensors)
+    with gzip.open(
+            osp.join(clip.clip_dir, 'anno', f'{k:05d}.json.gz'),
+            'wt',
+            encoding='utf-8') as f:
+        json.dump(anno, f)
+    return dict(
+        frame_idx=k,
+        t=t,
+        speed=float(speed),
+        ego2world=to_list(ego2world),
+        num_points=num_points,
+        boxes=box_truth,
+        cameras=cams_truth)
 
 
 def generate_b2d_demo_clip(out: str,
@@ -204,188 +432,15 @@ def generate_b2d_demo_clip(out: str,
         raise ValueError(f'num_frames must be in [2, 40], got {num_frames}')
     start = time.time()
     _prepare_out(out)
-    clip_dir = osp.join(out, CLIP)
-    world, g_s = build_world(seed), scene_to_global()
-    agents = world['agents']
-    rng = np.random.default_rng(seed + 2000)
-    cam2ego_raw = {
-        cam: carla_matrix(loc, (0.0, 0.0, yaw))
-        for cam, (loc, yaw, _) in CAMERA_RIG.items()
-    }
-    intrinsics = {
-        cam: carla_intrinsic(IMG_W, IMG_H, fov)
-        for cam, (_, _, fov) in CAMERA_RIG.items()
-    }
-    lidar2ego_raw = carla_matrix(LIDAR_MOUNT, (0.0, 0.0, 0.0))
-    # The right-handed frames the infos should end up with (the tests'
-    # reference): the mirror of the CARLA mount, LiDAR axes as nuScenes.
-    lidar2ego = _left(lidar2ego_raw) @ INFO_LIDAR_TO_RIGHT_HANDED
-    cam2ego = {
-        cam: LEFT2RIGHT @ m @ CAMERA_TO_UE4
-        for cam, m in cam2ego_raw.items()
-    }
+    clip = _open_clip(out, seed)
     frames = []
     for k in range(num_frames):
-        t = k / FRAME_RATE
-        s_ego, speed, accel = ego_motion(t)
-        e_scene = ego_pose(t)
-        ego2world = g_s @ e_scene  # right-handed world = the scene's global
-        ego2world_raw = _left(ego2world)
-        ego_location = ego2world_raw[:3, 3]
-        ego_rotation = _carla_rotation(ego2world_raw)
-        # LiDAR: ray-cast in the right-handed scene, written left-handed.
-        lidar_scene = e_scene @ lidar2ego
-        points, kind = lidar_sweep(
-            lidar_scene, box_set(agents, world['statics'], t, lidar_scene),
-            rng)
-        hit = kind != HIT_NONE  # CARLA gives no point for a ray without one
-        to_raw_ego = LEFT2RIGHT @ lidar2ego
-        laz_points = (
-            points[hit, :3].astype(np.float64) @ to_raw_ego[:3, :3].T +
-            to_raw_ego[:3, 3])
-        _write_laz(osp.join(clip_dir, 'lidar', f'{k:05d}.laz'), laz_points)
-        num_lidar = np.bincount(kind[kind >= 0], minlength=len(agents))
-        sensors = {}
-        cams_truth: Dict[str, dict] = {}
-        boxes_t = box_set(agents, world['statics'], t)
-        for cam in B2D_CAMERA_ORDER:
-            cam_scene = e_scene @ cam2ego[cam]
-            K = intrinsics[cam]
-            img, _, visible, _ = render_camera(cam_scene,
-                                               (K[0, 0], K[0, 2], K[1, 2]),
-                                               boxes_t, len(agents))
-            cv2.imwrite(
-                osp.join(clip_dir, 'camera', B2D_CAMERA_FOLDERS[cam],
-                         f'{k:05d}.jpg'), img,
-                [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-            cam2world_raw = ego2world_raw @ cam2ego_raw[cam]
-            sensors[cam] = dict(
-                location=_lst(cam2world_raw[:3, 3]),
-                rotation=_carla_rotation(cam2world_raw),
-                intrinsic=_lst(K),
-                world2cam=_lst(np.linalg.inv(cam2world_raw)),
-                cam2ego=_lst(cam2ego_raw[cam]),
-                fov=CAMERA_RIG[cam][2],
-                image_size_x=IMG_W,
-                image_size_y=IMG_H)
-            # Where the renderer put each box centre: the same pose and
-            # intrinsics it drew with, in the right-handed scene.
-            centres = np.array([agent_state(a, t)[0] for a in agents])
-            in_cam = (centres - cam_scene[:3, 3]) @ cam_scene[:3, :3]
-            with np.errstate(divide='ignore', invalid='ignore'):
-                uv = in_cam[:, :2] / in_cam[:, 2:3] * K[0, 0] + K[:2, 2]
-            cams_truth[cam] = dict(
-                pixel=_lst(uv),
-                depth=_lst(in_cam[:, 2]),
-                visible=visible.astype(int).tolist())
-        lidar2world_raw = ego2world_raw @ lidar2ego_raw
-        sensors['LIDAR_TOP'] = dict(
-            location=_lst(lidar2world_raw[:3, 3]),
-            rotation=_carla_rotation(lidar2world_raw),
-            world2lidar=_lst(np.linalg.inv(lidar2world_raw)),
-            lidar2ego=_lst(lidar2ego_raw))
-        ego_box = {
-            'class': 'ego_vehicle',
-            'id': EGO_ID,
-            'type_id': 'vehicle.lincoln.mkz_2020',
-            'base_type': 'car',
-            'location': _lst(ego_location),
-            'rotation': ego_rotation,
-            'bbx_loc': [0.0, 0.0, EGO_EXTENT[2]],
-            'center': _lst((ego2world_raw @ [0, 0, EGO_EXTENT[2], 1])[:3]),
-            'extent': list(EGO_EXTENT),
-            'semantic_tags': [10],
-            'color': '0,0,0',
-            'speed': float(speed),
-            'brake': 0.0,
-            'world2ego': _lst(np.linalg.inv(ego2world_raw)),
-        }
-        bounding_boxes, box_truth = [ego_box], []
-        for i, agent in enumerate(agents):
-            entry, centre = _box_entry(agent, i, t, g_s, ego_location,
-                                       num_lidar[i])
-            if entry['distance'] > BOX_RANGE:
-                continue
-            bounding_boxes.append(entry)
-            box_truth.append(
-                dict(
-                    id=int(entry['id']),
-                    index=i,
-                    category=agent['category'],
-                    centre_world=_lst(centre),
-                    num_lidar_pts=int(num_lidar[i])))
-        near = g_s @ np.append(road_point(s_ego + 20.0, 0.0)[:2], [0, 1])
-        far = g_s @ np.append(road_point(s_ego + 50.0, 0.0)[:2], [0, 1])
-        yaw = np.radians(ego_rotation[2])
-        anno = {
-            'x':
-            float(ego_location[0]),
-            'y':
-            float(ego_location[1]),
-            'throttle':
-            0.5 if accel > 0 else 0.3,
-            'steer':
-            float(np.arctan(KAPPA * 2.875)),
-            'brake':
-            0.0,
-            'reverse':
-            False,
-            # CARLA's compass: the heading from north (-y), i.e. yaw + 90 deg.
-            'theta':
-            float((yaw + np.pi / 2) % (2 * np.pi)),
-            'speed':
-            float(speed),
-            'x_command_far':
-            float(far[0]),
-            'y_command_far':
-            float(-far[1]),
-            'command_far':
-            LANE_FOLLOW,
-            'x_command_near':
-            float(near[0]),
-            'y_command_near':
-            float(-near[1]),
-            'command_near':
-            LANE_FOLLOW,
-            'should_brake':
-            0,
-            'only_ap_brake':
-            0,
-            'x_target':
-            float(near[0]),
-            'y_target':
-            float(-near[1]),
-            'next_command':
-            LANE_FOLLOW,
-            'weather':
-            dict(cloudiness=10.0, precipitation=0.0, sun_altitude_angle=60.0),
-            # IMU in the left-handed ego frame: y (right) and the rotation
-            # (yaw clockwise) change sign against the right-handed scene.
-            'acceleration': [float(accel), -speed * speed * KAPPA, 9.81],
-            'angular_velocity': [0.0, 0.0, -speed * KAPPA],
-            'bounding_boxes':
-            bounding_boxes,
-            'sensors':
-            sensors,
-        }
-        with gzip.open(
-                osp.join(clip_dir, 'anno', f'{k:05d}.json.gz'),
-                'wt',
-                encoding='utf-8') as f:
-            json.dump(anno, f)
-        frames.append(
-            dict(
-                frame_idx=k,
-                t=t,
-                speed=float(speed),
-                ego2world=_lst(ego2world),
-                num_points=int(hit.sum()),
-                boxes=box_truth,
-                cameras=cams_truth))
+        frames.append(_write_frame(clip, k))
         if verbose:
             print(
-                f'frame {k + 1}/{num_frames}: {int(hit.sum())} points, '
-                f'{len(box_truth)} boxes, {time.time() - start:.1f} s',
+                f'frame {k + 1}/{num_frames}: {frames[-1]["num_points"]} '
+                f'points, {len(frames[-1]["boxes"])} boxes, '
+                f'{time.time() - start:.1f} s',
                 flush=True)
     meta = dict(
         format='paver-b2d-demo/1',
@@ -395,19 +450,18 @@ def generate_b2d_demo_clip(out: str,
         frame_rate=FRAME_RATE,
         frame='right-handed scene (x forward along the road start, y left)',
         image_size=[IMG_W, IMG_H],
-        lidar2ego=_lst(lidar2ego),
-        cam2ego={cam: _lst(m)
-                 for cam, m in cam2ego.items()},
-        intrinsic={cam: _lst(m)
-                   for cam, m in intrinsics.items()},
+        lidar2ego=to_list(clip.lidar2ego),
+        cam2ego={cam: to_list(m)
+                 for cam, m in clip.cam2ego.items()},
+        intrinsic={cam: to_list(m)
+                   for cam, m in clip.intrinsics.items()},
         agents=[
             dict(index=i, category=a['category'], size=a['size'])
-            for i, a in enumerate(agents)
+            for i, a in enumerate(clip.agents)
         ],
         frames=frames)
-    with open(osp.join(out, META_FILE), 'w') as f:
-        json.dump(meta, f, indent=1)
+    dump_json(osp.join(out, META_FILE), meta)
     if verbose:
-        print(f'Bench2Drive demo clip written to {clip_dir} in '
+        print(f'Bench2Drive demo clip written to {clip.clip_dir} in '
               f'{time.time() - start:.1f} s')
     return meta

@@ -43,38 +43,46 @@ def _clip_near(poly: np.ndarray, near: float = 0.05) -> np.ndarray:
     return np.array(out)
 
 
-def render_camera(
-    cam_pose: np.ndarray,
-    intrinsic: Tuple[float, float, float],
-    boxes: dict,
-    num_agents: int,
-    layout: SceneLayout = DEMO_LAYOUT
-) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Ray-cast one pinhole camera (camera-to-scene ``cam_pose``) against
-    the ground of ``layout`` and boxes.
+class _Rays:
+    """The pixel rays of one pinhole camera: normalised image coordinates
+    ``xn`` (W,), ``yn`` (H,) (float64, and float32 as a row / a column) and
+    the camera-to-scene rotation and origin."""
 
-    Returns the BGR image (900, 1600, 3) uint8, the camera-frame z depth
-    (900, 1600) float64 (inf where nothing is hit), the visible pixel count
-    and the projected pixel area of every agent.
-    """
-    f, cx, cy = intrinsic
-    xn, yn = (np.arange(IMG_W) - cx) / f, (np.arange(IMG_H) - cy) / f
-    xn32, yn32 = xn.astype(np.float32)[None], yn.astype(np.float32)[:, None]
-    rot, origin = cam_pose[:3, :3], cam_pose[:3, 3]
-    # Ground: per plane the rate n . d is separable in the pixel coordinates.
+    def __init__(self, cam_pose: np.ndarray, intrinsic: Tuple[float, float,
+                                                              float]) -> None:
+        self.f, self.cx, self.cy = intrinsic
+        self.xn = (np.arange(IMG_W) - self.cx) / self.f
+        self.yn = (np.arange(IMG_H) - self.cy) / self.f
+        self.xn32 = self.xn.astype(np.float32)[None]
+        self.yn32 = self.yn.astype(np.float32)[:, None]
+        self.rot, self.origin = cam_pose[:3, :3], cam_pose[:3, 3]
+
+
+def _ground_depth(rays: _Rays, layout: SceneLayout) -> np.ndarray:
+    """Camera-frame z (900, 1600) float32 of the ground (inf: no hit within
+    400 m)."""
+    # Per plane the rate n . d is separable in the pixel coordinates.
     ground_n, ground_c = layout.ground_planes()
-    n_cam, g0 = ground_n @ rot, ground_n @ origin + ground_c
+    n_cam, g0 = ground_n @ rays.rot, ground_n @ rays.origin + ground_c
     zbuf = np.full((IMG_H, IMG_W), np.inf, np.float32)
     for k in range(len(g0)):
-        rate = np.float32(n_cam[k, 0]) * xn32 + np.float32(
-            n_cam[k, 1]) * yn32 + np.float32(n_cam[k, 2])
+        rate = np.float32(n_cam[k, 0]) * rays.xn32 + np.float32(
+            n_cam[k, 1]) * rays.yn32 + np.float32(n_cam[k, 2])
         z = np.full_like(zbuf, np.inf)
         np.divide(-g0[k], rate, out=z, where=rate < -1e-9)
         np.minimum(zbuf, z, out=zbuf)
     zbuf[zbuf > 400.0] = np.inf
-    owner = np.where(np.isfinite(zbuf), HIT_GROUND, HIT_NONE).astype(np.int32)
-    face_id, face_colours = np.full((IMG_H, IMG_W), -1, np.int32), []
-    area = np.zeros(num_agents)
+    return zbuf
+
+
+def _draw_boxes(rays: _Rays, boxes: dict, zbuf: np.ndarray, owner: np.ndarray,
+                face_id: np.ndarray, area: np.ndarray) -> list:
+    """Z-buffer every visible box face into ``zbuf`` / ``owner`` /
+    ``face_id`` (in place) and count each agent's projected pixels in
+    ``area``; return the shaded BGR colour of every face drawn."""
+    rot, origin, f = rays.rot, rays.origin, rays.f
+    xn, yn = rays.xn, rays.yn
+    face_colours = []
     sun = np.array([0.4, -0.3, 0.86]) / np.linalg.norm([0.4, -0.3, 0.86])
     for b in range(len(boxes['kind'])):
         c, r, h = boxes['centre'][b], boxes['rot'][b], boxes['half'][b]
@@ -87,7 +95,7 @@ def render_camera(
             poly = _clip_near(((c + (quad * h) @ r.T) - origin) @ rot)
             if len(poly) < 3:
                 continue
-            uv = poly[:, :2] / poly[:, 2:3] * f + (cx, cy)
+            uv = poly[:, :2] / poly[:, 2:3] * f + (rays.cx, rays.cy)
             x0, y0 = np.maximum(np.floor(uv.min(0)), 0).astype(int)
             x1 = int(min(np.ceil(uv[:, 0].max()) + 1, IMG_W))
             y1 = int(min(np.ceil(uv[:, 1].max()) + 1, IMG_H))
@@ -111,6 +119,16 @@ def render_camera(
             face_id[y0:y1, x0:x1][upd] = len(face_colours)
             shade = 0.5 + 0.5 * max(0.0, float(n_w @ sun))
             face_colours.append(boxes['colour'][b] * shade)
+    return face_colours
+
+
+def _shade(rays: _Rays, zbuf: np.ndarray, owner: np.ndarray,
+           face_id: np.ndarray, face_colours: list,
+           layout: SceneLayout) -> np.ndarray:
+    """The BGR image (900, 1600, 3) float32: sky, textured ground, box
+    faces, then distance fog."""
+    rot, origin, xn, yn = rays.rot, rays.origin, rays.xn, rays.yn
+    xn32, yn32 = rays.xn32, rays.yn32
     ray_norm = np.sqrt(xn32**2 + yn32**2 + np.float32(1.0))
     elev = (
         np.float32(rot[2, 0]) * xn32 + np.float32(rot[2, 1]) * yn32 +
@@ -138,6 +156,30 @@ def render_camera(
     hit = np.isfinite(zbuf)
     fog = 1.0 - np.exp(-np.where(hit, zbuf, 0.0) * ray_norm / 350.0)
     img += fog[..., None] * (SKY_HORIZON - img)
+    return img
+
+
+def render_camera(
+    cam_pose: np.ndarray,
+    intrinsic: Tuple[float, float, float],
+    boxes: dict,
+    num_agents: int,
+    layout: SceneLayout = DEMO_LAYOUT
+) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ray-cast one pinhole camera (camera-to-scene ``cam_pose``) against
+    the ground of ``layout`` and boxes.
+
+    Returns the BGR image (900, 1600, 3) uint8, the camera-frame z depth
+    (900, 1600) float64 (inf where nothing is hit), the visible pixel count
+    and the projected pixel area of every agent.
+    """
+    rays = _Rays(cam_pose, intrinsic)
+    zbuf = _ground_depth(rays, layout)
+    owner = np.where(np.isfinite(zbuf), HIT_GROUND, HIT_NONE).astype(np.int32)
+    face_id = np.full((IMG_H, IMG_W), -1, np.int32)
+    area = np.zeros(num_agents)
+    face_colours = _draw_boxes(rays, boxes, zbuf, owner, face_id, area)
+    img = _shade(rays, zbuf, owner, face_id, face_colours, layout)
     visible = np.bincount(owner[owner >= 0], minlength=num_agents)[:num_agents]
     return np.clip(img, 0, 255).astype(np.uint8), zbuf.astype(
         np.float64), visible, area

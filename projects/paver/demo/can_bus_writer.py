@@ -5,32 +5,16 @@ scene's first and last keyframe.
 
 numpy and pyquaternion only.
 """
-import json
 import os.path as osp
 
 import numpy as np
-from pyquaternion import Quaternion
 
+from .json_io import dump_json, quat_wxyz, to_list
 from .scene_layout import (WHEELBASE, SceneLayout, ego_motion, ego_pose,
                            road_point)
 
 # Steering wheel angle / road wheel angle, for the CAN steering feedback.
 STEER_RATIO = 15.0
-
-
-def _quat(rot: np.ndarray) -> list:
-    """w, x, y, z quaternion of a (3, 3) rotation."""
-    return list(Quaternion(matrix=rot, atol=1e-9).normalised.elements)
-
-
-def _lst(a: np.ndarray) -> list:
-    """Plain nested float list (JSON)."""
-    return np.asarray(a, np.float64).tolist()
-
-
-def _dump(path: str, obj: object) -> None:
-    with open(path, 'w') as f:
-        json.dump(obj, f, indent=1)
 
 
 def write_can_bus(root: str, scene_name: str, t0_us: int, t_end: float,
@@ -70,8 +54,8 @@ def write_can_bus(root: str, scene_name: str, t0_us: int, t_end: float,
         msgs['pose'].append(
             dict(
                 accel=[a, v * v * kappa, 0.0],
-                orientation=_quat(pose[:3, :3]),
-                pos=_lst(pose[:3, 3]),
+                orientation=quat_wxyz(pose[:3, :3]),
+                pos=to_list(pose[:3, 3]),
                 rotation_rate=[0.0, 0.0, v * kappa],
                 utime=utime(t),
                 vel=[v, 0.0, 0.0]))
@@ -80,7 +64,7 @@ def write_can_bus(root: str, scene_name: str, t0_us: int, t_end: float,
         msgs['ms_imu'].append(
             dict(
                 linear_accel=[a, v * v * kappa, 9.81],
-                q=_quat(pose[:3, :3]),
+                q=quat_wxyz(pose[:3, :3]),
                 rotation_rate=[0.0, 0.0, v * kappa],
                 utime=utime(t)))
         msgs['steeranglefeedback'].append(
@@ -107,14 +91,14 @@ def write_can_bus(root: str, scene_name: str, t0_us: int, t_end: float,
                 yaw_rate=round(float(np.degrees(v * kappa)), 1)))
     meta = {}
     for name, rows in msgs.items():
-        _dump(osp.join(root, f'{scene_name}_{name}.json'), rows)
+        dump_json(osp.join(root, f'{scene_name}_{name}.json'), rows)
         span = (rows[-1]['utime'] - rows[0]['utime']) * 1e-6
         meta[name] = dict(
             message_count=len(rows),
             message_freq=(len(rows) - 1) / span,
             timespan=span)
-    _dump(osp.join(root, f'{scene_name}_meta.json'), meta)
+    dump_json(osp.join(root, f'{scene_name}_meta.json'), meta)
     s_lo, s_hi = ego_motion(-1.0)[0] - 50.0, ego_motion(t_end + 1.0)[0] + 50.0
     x, y, _ = road_point(np.arange(s_lo, s_hi, 0.5), 0.0, layout)
     route = np.stack([x, y], 1) @ scene2global[:2, :2].T + scene2global[:2, 3]
-    _dump(osp.join(root, f'{scene_name}_route.json'), route.tolist())
+    dump_json(osp.join(root, f'{scene_name}_route.json'), route.tolist())

@@ -59,10 +59,9 @@ numpy, OpenCV and pyquaternion only (no torch, no OpenMMLab).
 """
 import hashlib
 import json
-import os
 import os.path as osp
-import shutil
 import time
+from dataclasses import dataclass, field
 from typing import Dict, List, Sequence, Tuple
 
 import cv2
@@ -73,6 +72,7 @@ from ..dataset_converters.vad_nuscenes_converter import NUSCENES_TABLES
 from ..structures.conventions import VAD_CAMERA_ORDER
 from .camera_render import IMG_H, IMG_W, render_camera
 from .can_bus_writer import STEER_RATIO, write_can_bus
+from .json_io import dump_json, prepare_out, quat_wxyz, to_list
 from .lidar_raycast import (BEAM_ELEVATIONS_DEG, LIDAR_MAX_RANGE, NUM_COLUMNS,
                             lidar_sweep)
 from .scene_layout import (ACCEL, DEMO_LAYOUT, SPEED0, SPEED1, WHEELBASE,
@@ -152,38 +152,18 @@ def calib_pose(translation: Sequence[float],
 
 
 # ------------------------------------------------------------------ writing
-def _lst(a: np.ndarray) -> list:
-    """Plain nested float list (JSON)."""
-    return np.asarray(a, np.float64).tolist()
-
-
-def _quat(rot: np.ndarray) -> List[float]:
-    """w, x, y, z quaternion of a (3, 3) rotation."""
-    return list(Quaternion(matrix=rot, atol=1e-9).normalised.elements)
-
-
-def _dump(path: str, obj: object) -> None:
-    with open(path, 'w') as f:
-        json.dump(obj, f, indent=1)
-
-
 def _prepare_out(out: str, version: str) -> None:
     """Create ``out``; a previous demo there is replaced, any other content
     is refused."""
-    if osp.isdir(out) and os.listdir(out):
-        if not osp.isfile(osp.join(out, 'demo_meta.json')):
-            raise FileExistsError(
-                f'--out {out} exists, is not empty and holds no '
-                'demo_meta.json: '
-                'refusing to write the demo into it')
-        with open(osp.join(out, 'demo_meta.json')) as f:
+
+    def stale(meta_path: str) -> set:
+        with open(meta_path) as f:
             old_version = json.load(f).get('version', version)
-        for sub in {version, old_version, 'samples', 'maps', 'can_bus'}:
-            shutil.rmtree(osp.join(out, sub), ignore_errors=True)
-    for sub in [version, 'maps', 'can_bus'] + [
-            f'samples/{c}' for c in ('LIDAR_TOP', ) + VAD_CAMERA_ORDER
-    ]:
-        os.makedirs(osp.join(out, sub), exist_ok=True)
+        return {version, old_version, 'samples', 'maps', 'can_bus'}
+
+    prepare_out(out, 'demo_meta.json', 'the demo', stale,
+                [version, 'maps', 'can_bus'] +
+                [f'samples/{c}' for c in ('LIDAR_TOP', ) + VAD_CAMERA_ORDER])
 
 
 def scene_layouts(seed: int, num_scenes: int) -> List[SceneLayout]:
@@ -204,6 +184,11 @@ def _scene_seed(seed: int, index: int) -> int:
     if index == 0:
         return seed
     return int(np.random.default_rng((seed, index, 1)).integers(2**31))
+
+
+def _token(*key) -> str:
+    """The md5 token of a ``/``-joined key."""
+    return hashlib.md5('/'.join(map(str, key)).encode()).hexdigest()
 
 
 def _write_map(path: str, scene2global: np.ndarray,
@@ -278,6 +263,360 @@ def sensor_calibration() -> Dict[str, dict]:
     return calib
 
 
+@dataclass
+class _Scene:
+    """One scene being written: where, its geometry and the state its
+    frames share.
+
+    ``visible`` / ``area`` (num_frames, num_agents) sum every camera's
+    visible and projected pixels of each agent; ``ann_rows`` holds per agent
+    its in-range annotations, frame by frame; ``prev_sd`` the last
+    sample_data token of every channel.
+    """
+
+    out: str
+    tb: Dict[str, list]
+    seed: int
+    index: int
+    name: str
+    split: str
+    num_frames: int
+    layout: SceneLayout
+    world_seed: int
+    agents: list
+    statics: list
+    g_s: np.ndarray
+    lidar2ego: np.ndarray
+    rng: np.random.Generator
+    visible: np.ndarray
+    area: np.ndarray
+    ann_rows: Dict[int, List[dict]] = field(default_factory=dict)
+    prev_sd: Dict[str, str] = field(default_factory=dict)
+
+    @property
+    def logfile(self) -> str:
+        return LOGFILE_PATTERN.format(self.index)
+
+    @property
+    def t0_us(self) -> int:
+        return T0_US + self.index * SCENE_GAP_US
+
+    def tok(self, *key) -> str:
+        """A token of this scene (scene 0 keeps the single-scene demo's)."""
+        scene = (f'scene{self.index}', ) if self.index else ()
+        return _token('paver-demo', self.seed, *scene, *key)
+
+    def shared_tok(self, *key) -> str:
+        """A token every scene shares (categories, sensors, attributes)."""
+        return _token('paver-demo', self.seed, *key)
+
+
+def _open_scene(out: str, tb: Dict[str,
+                                   list], seed: int, index: int, name: str,
+                split: str, num_frames: int, layout: SceneLayout) -> _Scene:
+    """The scene's world, laid out from its seed, and its empty state."""
+    world_seed = _scene_seed(seed, index)
+    world = build_world(world_seed, layout)
+    agents = world['agents']
+    rng = np.random.default_rng(seed + 1000 if index == 0 else (seed, index,
+                                                                1000))
+    return _Scene(
+        out=out,
+        tb=tb,
+        seed=seed,
+        index=index,
+        name=name,
+        split=split,
+        num_frames=num_frames,
+        layout=layout,
+        world_seed=world_seed,
+        agents=agents,
+        statics=world['statics'],
+        g_s=scene_to_global(layout),
+        lidar2ego=calib_pose(*LIDAR_CALIB),
+        rng=rng,
+        visible=np.zeros((num_frames, len(agents))),
+        area=np.zeros((num_frames, len(agents))),
+        ann_rows={i: []
+                  for i in range(len(agents))},
+        prev_sd={ch: ''
+                 for ch in sensor_calibration()})
+
+
+def _write_log_and_map(sc: _Scene) -> None:
+    """The scene's log and map rows, and its drivable-area mask."""
+    log_tok, map_tok = sc.tok('log'), sc.tok('map')
+    sc.tb['log'].append(
+        dict(
+            token=log_tok,
+            logfile=sc.logfile,
+            vehicle='paver-demo',
+            date_captured='2024-01-01',
+            location=LOCATION))
+    sc.tb['map'].append(
+        dict(
+            token=map_tok,
+            log_tokens=[log_tok],
+            category='semantic_prior',
+            filename=f'maps/{map_tok}.png'))
+    _write_map(osp.join(sc.out, 'maps', f'{map_tok}.png'), sc.g_s, sc.layout)
+
+
+def _write_lidar(sc: _Scene, k: int, t: float, ts: int, e_scene: np.ndarray,
+                 ego2global: np.ndarray, frame: dict) -> tuple:
+    """Ray-cast and write frame ``k``'s sweep; add its fields to ``frame``.
+
+    Returns:
+        tuple: The number of points, the LiDAR points of every agent (A,)
+        and the sweep's sample_data entry ``(channel, timestamp, ego pose,
+        filename, format, width, height)``.
+    """
+    lidar_scene = e_scene @ sc.lidar2ego
+    points, kind = lidar_sweep(
+        lidar_scene, box_set(sc.agents, sc.statics, t, lidar_scene, sc.layout),
+        sc.rng, sc.layout)
+    lidar_name = f'samples/LIDAR_TOP/{sc.logfile}__LIDAR_TOP__{ts}.pcd.bin'
+    points.tofile(osp.join(sc.out, lidar_name))
+    frame.update(
+        lidar_path=lidar_name,
+        num_points=len(points),
+        num_points_within_2m=int(
+            (np.linalg.norm(points[:, :3], axis=1) < 2.0).sum()))
+    num_lidar = np.bincount(kind[kind >= 0], minlength=len(sc.agents))
+    return (len(points), num_lidar, ('LIDAR_TOP', ts, ego2global, lidar_name,
+                                     'pcd', 0, 0))
+
+
+def _write_camera(sc: _Scene, cam: str, k: int, t: float, ts: int,
+                  ego2global: np.ndarray, frame: dict) -> tuple:
+    """Render and write camera ``cam`` of frame ``k`` (image and depth map),
+    add its entry to ``frame['cams']`` and its pixels to ``sc.visible`` /
+    ``sc.area``; return its sample_data entry (as :func:`_write_lidar`)."""
+    g_s, layout = sc.g_s, sc.layout
+    trans, quat, intr, offset = CAM_CALIB[cam]
+    t_c, ts_c = t + offset * 1e-6, ts + offset
+    e_c = ego_pose(t_c, layout)
+    img, depth, visible, area = render_camera(
+        e_c @ calib_pose(trans, quat), intr,
+        box_set(sc.agents, sc.statics, t_c, layout=layout), len(sc.agents),
+        layout)
+    sc.visible[k] += visible
+    sc.area[k] += area
+    img_name = f'samples/{cam}/{sc.logfile}__{cam}__{ts_c}.jpg'
+    cv2.imwrite(
+        osp.join(sc.out, img_name), img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    depth_mm = np.where(depth * 1000.0 < 65535.5, np.round(depth * 1000.0), 0)
+    cv2.imwrite(
+        osp.join(sc.out, img_name[:-4] + DEPTH_SUFFIX),
+        depth_mm.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    cam2global = g_s @ e_c @ calib_pose(trans, quat)
+    frame['cams'][cam] = dict(
+        sample_data_token=sc.tok('sd', cam, k),
+        timestamp=ts_c,
+        filename=img_name,
+        depth_filename=img_name[:-4] + DEPTH_SUFFIX,
+        ego2global_translation=to_list((g_s @ e_c)[:3, 3]),
+        ego2global_rotation=quat_wxyz((g_s @ e_c)[:3, :3]),
+        sensor2lidar=to_list(
+            np.linalg.inv(ego2global @ sc.lidar2ego) @ cam2global))
+    return (cam, ts_c, g_s @ e_c, img_name, 'jpg', IMG_W, IMG_H)
+
+
+def _append_sample_data(sc: _Scene, k: int, sensors: List[tuple]) -> None:
+    """The ego_pose and sample_data rows of frame ``k``'s sensors."""
+    for channel, ts_s, pose, filename, fmt, width, height in sensors:
+        ep_tok, sd_tok = sc.tok('ego_pose', channel,
+                                k), sc.tok('sd', channel, k)
+        sc.tb['ego_pose'].append(
+            dict(
+                token=ep_tok,
+                timestamp=ts_s,
+                rotation=quat_wxyz(pose[:3, :3]),
+                translation=to_list(pose[:3, 3])))
+        sc.tb['sample_data'].append(
+            dict(
+                token=sd_tok,
+                sample_token=sc.tok('sample', k),
+                ego_pose_token=ep_tok,
+                calibrated_sensor_token=sc.shared_tok('calib', channel),
+                timestamp=ts_s,
+                fileformat=fmt,
+                is_key_frame=True,
+                height=height,
+                width=width,
+                filename=filename,
+                prev=sc.prev_sd[channel],
+                next=sc.tok('sd', channel, k +
+                            1) if k + 1 < sc.num_frames else ''))
+        sc.prev_sd[channel] = sd_tok
+
+
+def _collect_annotations(sc: _Scene, k: int, t: float, e_scene: np.ndarray,
+                         num_lidar: np.ndarray) -> None:
+    """Add frame ``k``'s state of every agent within ANNOTATION_RANGE of the
+    ego to ``sc.ann_rows`` (global frame)."""
+    g_s = sc.g_s
+    for i, agent in enumerate(sc.agents):
+        centre, yaw, vel = agent_state(agent, t, sc.layout)
+        if np.linalg.norm(centre[:2] - e_scene[:2, 3]) < ANNOTATION_RANGE:
+            sc.ann_rows[i].append(
+                dict(
+                    frame=k,
+                    centre=g_s[:3, :3] @ centre + g_s[:3, 3],
+                    yaw=yaw + sc.layout.scene_yaw,
+                    vel=g_s[:3, :3] @ vel,
+                    num_lidar_pts=int(num_lidar[i])))
+
+
+def _write_frame(sc: _Scene, k: int, verbose: bool, start: float) -> dict:
+    """Write keyframe ``k`` of the scene (sweep, cameras, table rows) and
+    return its ground truth."""
+    t, ts = k * FRAME_DT_US * 1e-6, sc.t0_us + k * FRAME_DT_US
+    _, speed, accel = ego_motion(t)
+    e_scene = ego_pose(t, sc.layout)
+    ego2global = sc.g_s @ e_scene
+    sample_tok = sc.tok('sample', k)
+    frame = dict(
+        sample_token=sample_tok,
+        scene_index=sc.index,
+        scene_token=sc.tok('scene'),
+        scene_name=sc.name,
+        split=sc.split,
+        frame_idx=k,
+        timestamp=ts,
+        t=t,
+        speed=speed,
+        accel=accel,
+        yaw_rate=speed * sc.layout.curvature,
+        curvature=sc.layout.curvature,
+        ego2global_translation=to_list(ego2global[:3, 3]),
+        ego2global_rotation=quat_wxyz(ego2global[:3, :3]),
+        ego2global=to_list(ego2global),
+        cams={})
+    num_points, num_lidar, lidar_sd = _write_lidar(sc, k, t, ts, e_scene,
+                                                   ego2global, frame)
+    sensors = [lidar_sd] + [
+        _write_camera(sc, cam, k, t, ts, ego2global, frame)
+        for cam in VAD_CAMERA_ORDER
+    ]
+    _append_sample_data(sc, k, sensors)
+    sc.tb['sample'].append(
+        dict(
+            token=sample_tok,
+            timestamp=ts,
+            scene_token=sc.tok('scene'),
+            prev=sc.tok('sample', k - 1) if k else '',
+            next=sc.tok('sample', k + 1) if k + 1 < sc.num_frames else ''))
+    _collect_annotations(sc, k, t, e_scene, num_lidar)
+    if verbose:
+        print(
+            f'{sc.name} ({sc.split}) frame {k + 1}/{sc.num_frames}: '
+            f'{num_points} points, {time.time() - start:.1f} s',
+            flush=True)
+    return frame
+
+
+def _write_instance(sc: _Scene, i: int, rows: List[dict]) -> dict:
+    """The sample_annotation and instance rows of agent ``i`` over the span
+    of ``rows`` (its in-range frames); return its ground truth."""
+    agent = sc.agents[i]
+    # Annotate the whole span between the first and last in-range frame
+    # (no gaps).
+    k0, k1 = rows[0]['frame'], rows[-1]['frame']
+    rows = [r for r in rows if k0 <= r['frame'] <= k1]
+    inst_tok = sc.tok('instance', i)
+    ann_toks = [sc.tok('ann', i, r['frame']) for r in rows]
+    attr_toks = [sc.shared_tok('attribute', agent['attribute'])
+                 ] if agent['attribute'] else []
+    inst = dict(
+        token=inst_tok,
+        scene_index=sc.index,
+        category=agent['category'],
+        attribute=agent['attribute'],
+        size=agent['size'],
+        speed_along_road=agent['speed'],
+        colour_bgr=agent['colour'],
+        annotations=[])
+    for j, r in enumerate(rows):
+        k = r['frame']
+        ratio = sc.visible[k, i] / sc.area[k, i] if sc.area[k, i] else 0.0
+        vis = str(
+            int(np.searchsorted([0.4, 0.6, 0.8], ratio, side='right') + 1))
+        rec = dict(
+            token=ann_toks[j],
+            sample_token=sc.tok('sample', k),
+            instance_token=inst_tok,
+            visibility_token=vis,
+            attribute_tokens=attr_toks,
+            translation=to_list(r['centre']),
+            size=list(agent['size']),
+            rotation=list(Quaternion(axis=(0, 0, 1), angle=r['yaw']).elements),
+            prev=ann_toks[j - 1] if j else '',
+            next=ann_toks[j + 1] if j + 1 < len(rows) else '',
+            num_lidar_pts=r['num_lidar_pts'],
+            num_radar_pts=0)
+        sc.tb['sample_annotation'].append(rec)
+        inst['annotations'].append(
+            dict(
+                frame=k,
+                frame_idx=k,
+                token=rec['token'],
+                translation=rec['translation'],
+                rotation=rec['rotation'],
+                velocity=to_list(r['vel']),
+                num_lidar_pts=r['num_lidar_pts'],
+                visibility=float(ratio)))
+    sc.tb['instance'].append(
+        dict(
+            token=inst_tok,
+            category_token=sc.shared_tok('category', agent['category']),
+            nbr_annotations=len(rows),
+            first_annotation_token=ann_toks[0],
+            last_annotation_token=ann_toks[-1]))
+    return inst
+
+
+def _close_scene(sc: _Scene) -> dict:
+    """The scene row and CAN bus files; return the scene's ground truth."""
+    layout, scene_tok = sc.layout, sc.tok('scene')
+    turn = 'left' if layout.curvature > 0 else 'right'
+    sc.tb['scene'].append(
+        dict(
+            token=scene_tok,
+            log_token=sc.tok('log'),
+            nbr_samples=sc.num_frames,
+            first_sample_token=sc.tok('sample', 0),
+            last_sample_token=sc.tok('sample', sc.num_frames - 1),
+            name=sc.name,
+            description=(f'PAVER synthetic demo, seed {sc.seed}, {sc.split} '
+                         f'scene {sc.index}: ego accelerating on a road '
+                         f'curving to the {turn} past parked and moving '
+                         'traffic')))
+    write_can_bus(
+        osp.join(sc.out, 'can_bus'), sc.name, sc.t0_us,
+        (sc.num_frames - 1) * FRAME_DT_US * 1e-6, sc.g_s, layout)
+    ground_n, ground_c = layout.ground_planes()
+    return dict(
+        index=sc.index,
+        name=sc.name,
+        token=scene_tok,
+        split=sc.split,
+        num_frames=sc.num_frames,
+        logfile=sc.logfile,
+        log_token=sc.tok('log'),
+        map_token=sc.tok('map'),
+        world_seed=sc.world_seed,
+        curvature=layout.curvature,
+        scene_yaw=layout.scene_yaw,
+        num_agents=len(sc.agents),
+        ground=dict(
+            frame='scene',
+            height='z = max_k(a_k * x + b_k)',
+            planes=[[-n[0], -c]
+                    for n, c in zip(ground_n.tolist(), ground_c.tolist())]),
+        scene_to_global=to_list(sc.g_s))
+
+
 def _write_scene(out: str, tb: Dict[str, list], seed: int, index: int,
                  name: str, split: str, num_frames: int, layout: SceneLayout,
                  verbose: bool,
@@ -288,258 +627,81 @@ def _write_scene(out: str, tb: Dict[str, list], seed: int, index: int,
     annotation's ``frame`` is its index in the scene; the caller makes it
     global).
     """
-    logfile = LOGFILE_PATTERN.format(index)
-    t0_us = T0_US + index * SCENE_GAP_US
-    world_seed = _scene_seed(seed, index)
-    world, g_s = build_world(world_seed, layout), scene_to_global(layout)
-    agents, statics = world['agents'], world['statics']
-    # Scene 0 keeps the single-scene demo's tokens (and so its frames).
-    prefix = ('paver-demo', str(seed)) + ((f'scene{index}', ) if index else ())
+    sc = _open_scene(out, tb, seed, index, name, split, num_frames, layout)
+    _write_log_and_map(sc)
+    frames = [_write_frame(sc, k, verbose, start) for k in range(num_frames)]
+    instances = [
+        _write_instance(sc, i, sc.ann_rows[i]) for i in range(len(sc.agents))
+        if sc.ann_rows[i]
+    ]
+    return _close_scene(sc), frames, instances
 
-    def tok(*key) -> str:
-        return hashlib.md5(
-            '/'.join(prefix + tuple(map(str, key))).encode()).hexdigest()
 
-    def shared_tok(*key) -> str:
-        return hashlib.md5(
-            '/'.join(('paver-demo', str(seed)) +
-                     tuple(map(str, key))).encode()).hexdigest()
+def _check_frames(train_frames: Tuple[int, ...],
+                  val_frames: Tuple[int, ...]) -> None:
+    """Raise ValueError unless both splits name 1 to as many scenes as
+    v1.0-mini and every scene has 2 to MAX_FRAMES keyframes."""
+    for what, counts, names in (('train_frames', train_frames,
+                                 TRAIN_SCENE_NAMES), ('val_frames', val_frames,
+                                                      VAL_SCENE_NAMES)):
+        if not 1 <= len(counts) <= len(names):
+            raise ValueError(
+                f'{what}: between 1 and {len(names)} scenes (the v1.0-mini '
+                f'split names {len(names)}), got {len(counts)}: {counts}')
+        for n in counts:
+            if not 2 <= n <= MAX_FRAMES:
+                raise ValueError(
+                    f'{what}: keyframes per scene must be in [2, '
+                    f'{MAX_FRAMES}] (the traffic is laid out for up to 20 s), '
+                    f'got {counts}')
 
-    log_tok, map_tok, scene_tok = tok('log'), tok('map'), tok('scene')
-    tb['log'].append(
-        dict(
-            token=log_tok,
-            logfile=logfile,
-            vehicle='paver-demo',
-            date_captured='2024-01-01',
-            location=LOCATION))
-    tb['map'].append(
-        dict(
-            token=map_tok,
-            log_tokens=[log_tok],
-            category='semantic_prior',
-            filename=f'maps/{map_tok}.png'))
-    _write_map(osp.join(out, 'maps', f'{map_tok}.png'), g_s, layout)
+
+def _demo_meta(seed: int, version: str, scenes: List[dict], frames: List[dict],
+               instances: List[dict]) -> dict:
+    """The ground truth ``demo_meta.json`` holds."""
     calib = sensor_calibration()
-    lidar2ego = calib_pose(*LIDAR_CALIB)
-    rng = np.random.default_rng(seed + 1000 if index == 0 else (seed, index,
-                                                                1000))
-    frames, ann_rows = [], {i: [] for i in range(len(agents))}
-    prev_sd = {ch: '' for ch in calib}
-    visible_total = np.zeros((num_frames, len(agents)))
-    area_total = np.zeros((num_frames, len(agents)))
-    for k in range(num_frames):
-        t, ts = k * FRAME_DT_US * 1e-6, t0_us + k * FRAME_DT_US
-        _, speed, accel = ego_motion(t)
-        e_scene = ego_pose(t, layout)
-        ego2global = g_s @ e_scene
-        sample_tok = tok('sample', k)
-        frame = dict(
-            sample_token=sample_tok,
-            scene_index=index,
-            scene_token=scene_tok,
-            scene_name=name,
-            split=split,
-            frame_idx=k,
-            timestamp=ts,
-            t=t,
-            speed=speed,
-            accel=accel,
-            yaw_rate=speed * layout.curvature,
-            curvature=layout.curvature,
-            ego2global_translation=_lst(ego2global[:3, 3]),
-            ego2global_rotation=_quat(ego2global[:3, :3]),
-            ego2global=_lst(ego2global),
-            cams={})
-        # LiDAR
-        lidar_scene = e_scene @ lidar2ego
-        points, kind = lidar_sweep(
-            lidar_scene, box_set(agents, statics, t, lidar_scene, layout), rng,
-            layout)
-        lidar_name = f'samples/LIDAR_TOP/{logfile}__LIDAR_TOP__{ts}.pcd.bin'
-        points.tofile(osp.join(out, lidar_name))
-        sensors = [('LIDAR_TOP', ts, ego2global, lidar_name, 'pcd', 0, 0)]
-        frame.update(
-            lidar_path=lidar_name,
-            num_points=len(points),
-            num_points_within_2m=int(
-                (np.linalg.norm(points[:, :3], axis=1) < 2.0).sum()))
-        num_lidar = np.bincount(kind[kind >= 0], minlength=len(agents))
-        # Cameras
-        for cam in VAD_CAMERA_ORDER:
-            trans, quat, intr, offset = CAM_CALIB[cam]
-            t_c, ts_c = t + offset * 1e-6, ts + offset
-            e_c = ego_pose(t_c, layout)
-            img, depth, visible, area = render_camera(
-                e_c @ calib_pose(trans, quat), intr,
-                box_set(agents, statics, t_c, layout=layout), len(agents),
-                layout)
-            visible_total[k] += visible
-            area_total[k] += area
-            img_name = f'samples/{cam}/{logfile}__{cam}__{ts_c}.jpg'
-            cv2.imwrite(
-                osp.join(out, img_name), img, [cv2.IMWRITE_JPEG_QUALITY, 90])
-            depth_mm = np.where(depth * 1000.0 < 65535.5,
-                                np.round(depth * 1000.0), 0)
-            cv2.imwrite(
-                osp.join(out, img_name[:-4] + DEPTH_SUFFIX),
-                depth_mm.astype(np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 3])
-            cam2global = g_s @ e_c @ calib_pose(trans, quat)
-            frame['cams'][cam] = dict(
-                sample_data_token=tok('sd', cam, k),
-                timestamp=ts_c,
-                filename=img_name,
-                depth_filename=img_name[:-4] + DEPTH_SUFFIX,
-                ego2global_translation=_lst((g_s @ e_c)[:3, 3]),
-                ego2global_rotation=_quat((g_s @ e_c)[:3, :3]),
-                sensor2lidar=_lst(
-                    np.linalg.inv(ego2global @ lidar2ego) @ cam2global))
-            sensors.append(
-                (cam, ts_c, g_s @ e_c, img_name, 'jpg', IMG_W, IMG_H))
-        for channel, ts_s, pose, filename, fmt, width, height in sensors:
-            ep_tok, sd_tok = tok('ego_pose', channel, k), tok('sd', channel, k)
-            tb['ego_pose'].append(
-                dict(
-                    token=ep_tok,
-                    timestamp=ts_s,
-                    rotation=_quat(pose[:3, :3]),
-                    translation=_lst(pose[:3, 3])))
-            tb['sample_data'].append(
-                dict(
-                    token=sd_tok,
-                    sample_token=sample_tok,
-                    ego_pose_token=ep_tok,
-                    calibrated_sensor_token=shared_tok('calib', channel),
-                    timestamp=ts_s,
-                    fileformat=fmt,
-                    is_key_frame=True,
-                    height=height,
-                    width=width,
-                    filename=filename,
-                    prev=prev_sd[channel],
-                    next=tok('sd', channel, k +
-                             1) if k + 1 < num_frames else ''))
-            prev_sd[channel] = sd_tok
-        tb['sample'].append(
-            dict(
-                token=sample_tok,
-                timestamp=ts,
-                scene_token=scene_tok,
-                prev=tok('sample', k - 1) if k else '',
-                next=tok('sample', k + 1) if k + 1 < num_frames else ''))
-        for i, agent in enumerate(agents):
-            centre, yaw, vel = agent_state(agent, t, layout)
-            if np.linalg.norm(centre[:2] - e_scene[:2, 3]) < ANNOTATION_RANGE:
-                ann_rows[i].append(
-                    dict(
-                        frame=k,
-                        centre=g_s[:3, :3] @ centre + g_s[:3, 3],
-                        yaw=yaw + layout.scene_yaw,
-                        vel=g_s[:3, :3] @ vel,
-                        num_lidar_pts=int(num_lidar[i])))
-        frames.append(frame)
-        if verbose:
-            print(
-                f'{name} ({split}) frame {k + 1}/{num_frames}: '
-                f'{len(points)} points, {time.time() - start:.1f} s',
-                flush=True)
-    instances = []
-    for i, agent in enumerate(agents):
-        rows = ann_rows[i]
-        if not rows:
-            continue
-        # Annotate the whole span between the first and last in-range frame
-        # (no gaps).
-        k0, k1 = rows[0]['frame'], rows[-1]['frame']
-        rows = [r for r in rows if k0 <= r['frame'] <= k1]
-        inst_tok = tok('instance', i)
-        ann_toks = [tok('ann', i, r['frame']) for r in rows]
-        attr_toks = [shared_tok('attribute', agent['attribute'])
-                     ] if agent['attribute'] else []
-        inst = dict(
-            token=inst_tok,
-            scene_index=index,
-            category=agent['category'],
-            attribute=agent['attribute'],
-            size=agent['size'],
-            speed_along_road=agent['speed'],
-            colour_bgr=agent['colour'],
-            annotations=[])
-        for j, r in enumerate(rows):
-            k = r['frame']
-            ratio = visible_total[k, i] / area_total[k, i] if area_total[
-                k, i] else 0.0
-            vis = str(
-                int(np.searchsorted([0.4, 0.6, 0.8], ratio, side='right') + 1))
-            rec = dict(
-                token=ann_toks[j],
-                sample_token=tok('sample', k),
-                instance_token=inst_tok,
-                visibility_token=vis,
-                attribute_tokens=attr_toks,
-                translation=_lst(r['centre']),
-                size=list(agent['size']),
-                rotation=list(
-                    Quaternion(axis=(0, 0, 1), angle=r['yaw']).elements),
-                prev=ann_toks[j - 1] if j else '',
-                next=ann_toks[j + 1] if j + 1 < len(rows) else '',
-                num_lidar_pts=r['num_lidar_pts'],
-                num_radar_pts=0)
-            tb['sample_annotation'].append(rec)
-            inst['annotations'].append(
-                dict(
-                    frame=k,
-                    frame_idx=k,
-                    token=rec['token'],
-                    translation=rec['translation'],
-                    rotation=rec['rotation'],
-                    velocity=_lst(r['vel']),
-                    num_lidar_pts=r['num_lidar_pts'],
-                    visibility=float(ratio)))
-        tb['instance'].append(
-            dict(
-                token=inst_tok,
-                category_token=shared_tok('category', agent['category']),
-                nbr_annotations=len(rows),
-                first_annotation_token=ann_toks[0],
-                last_annotation_token=ann_toks[-1]))
-        instances.append(inst)
-    turn = 'left' if layout.curvature > 0 else 'right'
-    tb['scene'].append(
-        dict(
-            token=scene_tok,
-            log_token=log_tok,
-            nbr_samples=num_frames,
-            first_sample_token=tok('sample', 0),
-            last_sample_token=tok('sample', num_frames - 1),
-            name=name,
-            description=(f'PAVER synthetic demo, seed {seed}, {split} scene '
-                         f'{index}: ego accelerating on a road curving to '
-                         f'the {turn} past parked and moving traffic')))
-    write_can_bus(
-        osp.join(out, 'can_bus'), name, t0_us,
-        (num_frames - 1) * FRAME_DT_US * 1e-6, g_s, layout)
-    ground_n, ground_c = layout.ground_planes()
-    scene = dict(
-        index=index,
-        name=name,
-        token=scene_tok,
-        split=split,
-        num_frames=num_frames,
-        logfile=logfile,
-        log_token=log_tok,
-        map_token=map_tok,
-        world_seed=world_seed,
-        curvature=layout.curvature,
-        scene_yaw=layout.scene_yaw,
-        num_agents=len(agents),
-        ground=dict(
-            frame='scene',
-            height='z = max_k(a_k * x + b_k)',
-            planes=[[-n[0], -c]
-                    for n, c in zip(ground_n.tolist(), ground_c.tolist())]),
-        scene_to_global=_lst(g_s))
-    return scene, frames, instances
+    return dict(
+        format='paver-demo/2',
+        seed=seed,
+        num_frames=len(frames),
+        num_scenes=len(scenes),
+        version=version,
+        train_scenes=[s['name'] for s in scenes if s['split'] == 'train'],
+        val_scenes=[s['name'] for s in scenes if s['split'] == 'val'],
+        location=LOCATION,
+        depth_maps=dict(
+            suffix=DEPTH_SUFFIX,
+            dtype='uint16',
+            unit='mm',
+            invalid=0,
+            max_m=65.535,
+            quantity='camera-frame z along the optical axis'),
+        lidar=dict(
+            num_beams=len(BEAM_ELEVATIONS_DEG),
+            num_columns=NUM_COLUMNS,
+            elevations_deg=to_list(BEAM_ELEVATIONS_DEG),
+            max_range_m=LIDAR_MAX_RANGE,
+            columns=['x', 'y', 'z', 'intensity', 'ring'],
+            frame='LiDAR: +x right, +y forward, +z up',
+            no_return='near-zero points (range < 0.5 m), intensity 0'),
+        ego_motion=dict(
+            speed0=SPEED0,
+            accel=ACCEL,
+            speed1=SPEED1,
+            wheelbase=WHEELBASE,
+            steer_ratio=STEER_RATIO,
+            can_bus_speed_units=dict(pose_vel='m/s', vehicle_monitor='km/h')),
+        calibration={
+            ch: dict(
+                cs,
+                sensor2ego=to_list(
+                    calib_pose(cs['translation'], cs['rotation'])),
+                time_offset_us=CAM_CALIB[ch][3] if ch in CAM_CALIB else 0)
+            for ch, cs in calib.items()
+        },
+        scenes=scenes,
+        frames=frames,
+        instances=instances)
 
 
 def generate_demo_scene(out: str,
@@ -566,32 +728,14 @@ def generate_demo_scene(out: str,
         dict: The ground truth, also written to ``demo_meta.json``.
     """
     train_frames, val_frames = tuple(train_frames), tuple(val_frames)
-    for what, counts, names in (('train_frames', train_frames,
-                                 TRAIN_SCENE_NAMES), ('val_frames', val_frames,
-                                                      VAL_SCENE_NAMES)):
-        if not 1 <= len(counts) <= len(names):
-            raise ValueError(
-                f'{what}: between 1 and {len(names)} scenes (the v1.0-mini '
-                f'split names {len(names)}), got {len(counts)}: {counts}')
-        for n in counts:
-            if not 2 <= n <= MAX_FRAMES:
-                raise ValueError(
-                    f'{what}: keyframes per scene must be in [2, '
-                    f'{MAX_FRAMES}] (the traffic is laid out for up to 20 s), '
-                    f'got {counts}')
+    _check_frames(train_frames, val_frames)
     start = time.time()
     _prepare_out(out, version)
     plan = [(n, 'train', name)
             for n, name in zip(train_frames, TRAIN_SCENE_NAMES)]
     plan += [(n, 'val', name) for n, name in zip(val_frames, VAL_SCENE_NAMES)]
     layouts = scene_layouts(seed, len(plan))
-
-    def shared_tok(*key) -> str:
-        return hashlib.md5(
-            '/'.join(('paver-demo', str(seed)) +
-                     tuple(map(str, key))).encode()).hexdigest()
-
-    tb = _tables_common(shared_tok)
+    tb = _tables_common(lambda *key: _token('paver-demo', seed, *key))
     scenes, frames, instances = [], [], []
     for index, ((num_frames, split, name),
                 layout) in enumerate(zip(plan, layouts)):
@@ -606,50 +750,9 @@ def generate_demo_scene(out: str,
         frames += scene_frames
         instances += scene_instances
     for name, rows in tb.items():
-        _dump(osp.join(out, version, f'{name}.json'), rows)
-    calib = sensor_calibration()
-    meta = dict(
-        format='paver-demo/2',
-        seed=seed,
-        num_frames=len(frames),
-        num_scenes=len(scenes),
-        version=version,
-        train_scenes=[s['name'] for s in scenes if s['split'] == 'train'],
-        val_scenes=[s['name'] for s in scenes if s['split'] == 'val'],
-        location=LOCATION,
-        depth_maps=dict(
-            suffix=DEPTH_SUFFIX,
-            dtype='uint16',
-            unit='mm',
-            invalid=0,
-            max_m=65.535,
-            quantity='camera-frame z along the optical axis'),
-        lidar=dict(
-            num_beams=len(BEAM_ELEVATIONS_DEG),
-            num_columns=NUM_COLUMNS,
-            elevations_deg=_lst(BEAM_ELEVATIONS_DEG),
-            max_range_m=LIDAR_MAX_RANGE,
-            columns=['x', 'y', 'z', 'intensity', 'ring'],
-            frame='LiDAR: +x right, +y forward, +z up',
-            no_return='near-zero points (range < 0.5 m), intensity 0'),
-        ego_motion=dict(
-            speed0=SPEED0,
-            accel=ACCEL,
-            speed1=SPEED1,
-            wheelbase=WHEELBASE,
-            steer_ratio=STEER_RATIO,
-            can_bus_speed_units=dict(pose_vel='m/s', vehicle_monitor='km/h')),
-        calibration={
-            ch: dict(
-                cs,
-                sensor2ego=_lst(calib_pose(cs['translation'], cs['rotation'])),
-                time_offset_us=CAM_CALIB[ch][3] if ch in CAM_CALIB else 0)
-            for ch, cs in calib.items()
-        },
-        scenes=scenes,
-        frames=frames,
-        instances=instances)
-    _dump(osp.join(out, 'demo_meta.json'), meta)
+        dump_json(osp.join(out, version, f'{name}.json'), rows)
+    meta = _demo_meta(seed, version, scenes, frames, instances)
+    dump_json(osp.join(out, 'demo_meta.json'), meta)
     if verbose:
         print(f'demo: {len(scenes)} scenes ({sum(train_frames)} training, '
               f'{sum(val_frames)} validation keyframes) written to {out} in '
