@@ -137,6 +137,135 @@ def _town(folder: str) -> str:
     return towns[0] if towns else (parts[1] if len(parts) > 1 else '')
 
 
+def _ego_info(anno: dict, folder: str, frame_idx: int, clip_dir: str,
+              flip: np.ndarray, anno_file: str) -> dict:
+    """The frame's ego fields of the info entry (module doc), right-handed."""
+    sy = float(flip[1, 1])  # the mirror of a y coordinate
+    ego = anno['bounding_boxes'][0]
+    world2ego = flip @ _matrix(anno_file, ego['world2ego'],
+                               'bounding_boxes[0].world2ego') @ flip
+    theta = _number(anno['theta'])
+    info = dict(
+        folder=folder,
+        town_name=_town(folder),
+        command_far_xy=np.array(
+            [anno['x_command_far'], sy * anno['y_command_far']]),
+        command_far=anno['command_far'],
+        command_near_xy=np.array(
+            [anno['x_command_near'], sy * anno['y_command_near']]),
+        command_near=anno['command_near'],
+        frame_idx=int(frame_idx),
+        # compass -> right-handed yaw: CARLA yaw = compass - pi/2, and the
+        # mirror negates yaws.
+        ego_yaw=-np.nan_to_num(theta, nan=np.pi) + np.pi / 2,
+        ego_translation=np.array([anno['x'], sy * anno['y'], 0.0]),
+        ego_vel=np.array([_number(anno['speed']), 0.0, 0.0]),
+        ego_accel=np.array([
+            anno['acceleration'][0], sy * anno['acceleration'][1],
+            anno['acceleration'][2]
+        ]),
+        ego_rotation_rate=-np.asarray(anno['angular_velocity'], np.float64),
+        ego_size=np.array(
+            [ego['extent'][1], ego['extent'][0], ego['extent'][2]]) * 2,
+        world2ego=world2ego)
+    (info['throttle'], info['steer'],
+     info['brake']) = _expert_action(clip_dir, frame_idx, anno)
+    return info
+
+
+def _sensor_infos(anno: dict, folder: str, frame_idx: int, flip: np.ndarray,
+                  anno_file: str) -> dict:
+    """Per camera ``cam2ego``, ``intrinsic``, ``world2cam``, ``data_path``;
+    ``LIDAR_TOP`` ``lidar2ego``, ``world2lidar`` (right-handed)."""
+    sensors = {}
+    for cam in B2D_CAMERA_ORDER:
+        raw = anno['sensors'][cam]
+        sensors[cam] = dict(
+            cam2ego=flip @ _matrix(anno_file, raw['cam2ego'],
+                                   f'sensors.{cam}.cam2ego') @ CAMERA_TO_UE4,
+            intrinsic=np.asarray(raw['intrinsic'], np.float64),
+            world2cam=np.linalg.inv(CAMERA_TO_UE4) @ _matrix(
+                anno_file, raw['world2cam'], f'sensors.{cam}.world2cam')
+            @ flip,
+            data_path=osp.join(folder, 'camera', B2D_CAMERA_FOLDERS[cam],
+                               f'{frame_idx:05d}.jpg'))
+    raw = anno['sensors']['LIDAR_TOP']
+    world2lidar = LEFT_HANDED_TO_INFO_LIDAR @ _matrix(
+        anno_file, raw['world2lidar'], 'sensors.LIDAR_TOP.world2lidar') @ flip
+    sensors['LIDAR_TOP'] = dict(
+        lidar2ego=flip @ _matrix(anno_file, raw['lidar2ego'],
+                                 'sensors.LIDAR_TOP.lidar2ego') @ flip
+        @ INFO_LIDAR_TO_RIGHT_HANDED,
+        world2lidar=world2lidar)
+    return sensors
+
+
+def _box_speed(npc: dict, centre: np.ndarray,
+               last_positions: Optional[dict]) -> float:
+    """A box's speed, m/s: CARLA's for vehicles, else its displacement since
+    the previous kept frame (0 without one)."""
+    if 'speed' not in npc:
+        return 0.0
+    if 'vehicle' in npc['class']:  # CARLA: only vehicles' speeds
+        return float(npc['speed'])
+    if last_positions and int(npc['id']) in last_positions:
+        return float(
+            np.linalg.norm(
+                (centre - last_positions[int(npc['id'])])[:2]) * FRAME_RATE)
+    return 0.0
+
+
+def _box_row(npc: dict, world2lidar: np.ndarray, ego_yaw: float,
+             flip: np.ndarray, last_positions: Optional[dict]) -> np.ndarray:
+    """One ``gt_boxes`` row (9,): LiDAR-frame centre, size (w, l, h), yaw in
+    mmdet3d 0.x's convention, velocity (vx, vy)."""
+    sy = float(flip[1, 1])
+    centre = np.array(
+        [npc['center'][0], sy * npc['center'][1], npc['center'][2]])
+    local_centre = (world2lidar @ np.append(centre, 1.0))[:3]
+    if 'world2vehicle' in npc:
+        world2vehicle = flip @ np.asarray(npc['world2vehicle'],
+                                          np.float64) @ flip
+        vehicle2lidar = world2lidar @ np.linalg.inv(world2vehicle)
+        yaw = np.arctan2(vehicle2lidar[1, 0], vehicle2lidar[0, 0])
+    else:
+        yaw = sy * np.radians(npc['rotation'][-1]) - ego_yaw + np.pi / 2
+    yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+    speed = _box_speed(npc, centre, last_positions)
+    size = np.array([npc['extent'][1], npc['extent'][0], npc['extent'][2]
+                     ]) * 2  # lwh half -> wlh full
+    return np.concatenate([
+        local_centre, size,
+        [-yaw - np.pi / 2, speed * np.cos(yaw), speed * np.sin(yaw)]
+    ])
+
+
+def _box_infos(anno: dict, world2lidar: np.ndarray, ego_yaw: float,
+               flip: np.ndarray, last_positions: Optional[dict]) -> dict:
+    """``gt_ids``, ``gt_boxes``, ``gt_names``, ``num_points`` and
+    ``npc2world`` of the boxes that pass prepare_B2D.py's distance and
+    height filters."""
+    ego = anno['bounding_boxes'][0]
+    boxes, names, ids, num_points, npc2world = [], [], [], [], []
+    for npc in anno['bounding_boxes']:
+        if npc['class'] == 'ego_vehicle':
+            continue
+        if npc['distance'] > MAX_DISTANCE or abs(
+                npc['location'][2] - ego['location'][2]) > MAX_HEIGHT_GAP:
+            continue
+        boxes.append(_box_row(npc, world2lidar, ego_yaw, flip, last_positions))
+        names.append(npc['type_id'])
+        ids.append(int(npc['id']))
+        num_points.append(npc.get('num_points', -1))
+        npc2world.append(_npc2world(npc, flip))
+    return dict(
+        gt_ids=np.array(ids, dtype=np.int64),
+        gt_boxes=np.stack(boxes) if boxes else np.zeros((0, 9)),
+        gt_names=np.array(names),
+        num_points=np.array(num_points),
+        npc2world=np.stack(npc2world) if npc2world else np.zeros((0, 4, 4)))
+
+
 def convert_b2d_frame(anno: dict,
                       folder: str,
                       frame_idx: int,
@@ -169,117 +298,16 @@ def convert_b2d_frame(anno: dict,
             4x4.
     """
     flip = np.asarray(left2right, np.float64)
-    # The mirror of a y coordinate, (x, -y, z) when flipping.
-    sy = float(flip[1, 1])
     try:
-        ego = anno['bounding_boxes'][0]
-        world2ego = flip @ _matrix(anno_file, ego['world2ego'],
-                                   'bounding_boxes[0].world2ego') @ flip
-        theta = _number(anno['theta'])
-        info = dict(
-            folder=folder,
-            town_name=_town(folder),
-            command_far_xy=np.array(
-                [anno['x_command_far'], sy * anno['y_command_far']]),
-            command_far=anno['command_far'],
-            command_near_xy=np.array(
-                [anno['x_command_near'], sy * anno['y_command_near']]),
-            command_near=anno['command_near'],
-            frame_idx=int(frame_idx),
-            # compass -> right-handed yaw: CARLA yaw = compass - pi/2, and
-            # the mirror negates yaws.
-            ego_yaw=-np.nan_to_num(theta, nan=np.pi) + np.pi / 2,
-            ego_translation=np.array([anno['x'], sy * anno['y'], 0.0]),
-            ego_vel=np.array([_number(anno['speed']), 0.0, 0.0]),
-            ego_accel=np.array([
-                anno['acceleration'][0], sy * anno['acceleration'][1],
-                anno['acceleration'][2]
-            ]),
-            ego_rotation_rate=-np.asarray(anno['angular_velocity'],
-                                          np.float64),
-            ego_size=np.array(
-                [ego['extent'][1], ego['extent'][0], ego['extent'][2]]) * 2,
-            world2ego=world2ego)
-        (info['throttle'], info['steer'],
-         info['brake']) = _expert_action(clip_dir, frame_idx, anno)
-        sensors = {}
-        for cam in B2D_CAMERA_ORDER:
-            raw = anno['sensors'][cam]
-            sensors[cam] = dict(
-                cam2ego=flip @ _matrix(anno_file, raw['cam2ego'],
-                                       f'sensors.{cam}.cam2ego')
-                @ CAMERA_TO_UE4,
-                intrinsic=np.asarray(raw['intrinsic'], np.float64),
-                world2cam=np.linalg.inv(CAMERA_TO_UE4) @ _matrix(
-                    anno_file, raw['world2cam'],
-                    f'sensors.{cam}.world2cam') @ flip,
-                data_path=osp.join(folder, 'camera', B2D_CAMERA_FOLDERS[cam],
-                                   f'{frame_idx:05d}.jpg'))
-        raw = anno['sensors']['LIDAR_TOP']
-        world2lidar = LEFT_HANDED_TO_INFO_LIDAR @ _matrix(
-            anno_file, raw['world2lidar'],
-            'sensors.LIDAR_TOP.world2lidar') @ flip
-        sensors['LIDAR_TOP'] = dict(
-            lidar2ego=flip @ _matrix(anno_file, raw['lidar2ego'],
-                                     'sensors.LIDAR_TOP.lidar2ego') @ flip
-            @ INFO_LIDAR_TO_RIGHT_HANDED,
-            world2lidar=world2lidar)
-        info['sensors'] = sensors
-        boxes, names, ids, num_points, npc2world = [], [], [], [], []
-        for npc in anno['bounding_boxes']:
-            if npc['class'] == 'ego_vehicle':
-                continue
-            if npc['distance'] > MAX_DISTANCE or abs(
-                    npc['location'][2] - ego['location'][2]) > MAX_HEIGHT_GAP:
-                continue
-            centre = np.array(
-                [npc['center'][0], sy * npc['center'][1], npc['center'][2]])
-            local_centre = (world2lidar @ np.append(centre, 1.0))[:3]
-            if 'world2vehicle' in npc:
-                world2vehicle = flip @ np.asarray(npc['world2vehicle'],
-                                                  np.float64) @ flip
-                vehicle2lidar = world2lidar @ np.linalg.inv(world2vehicle)
-                yaw = np.arctan2(vehicle2lidar[1, 0], vehicle2lidar[0, 0])
-            else:
-                yaw = (
-                    sy * np.radians(npc['rotation'][-1]) - info['ego_yaw'] +
-                    np.pi / 2)
-            yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
-            if 'speed' not in npc:
-                speed = 0.0
-            elif 'vehicle' in npc['class']:  # CARLA: only vehicles' speeds
-                speed = float(npc['speed'])
-            elif last_positions and int(npc['id']) in last_positions:
-                speed = float(
-                    np.linalg.norm(
-                        (centre - last_positions[int(npc['id'])])[:2]) *
-                    FRAME_RATE)
-            else:
-                speed = 0.0
-            size = np.array([
-                npc['extent'][1], npc['extent'][0], npc['extent'][2]
-            ]) * 2  # lwh half -> wlh full
-            boxes.append(
-                np.concatenate([
-                    local_centre, size,
-                    [
-                        -yaw - np.pi / 2, speed * np.cos(yaw),
-                        speed * np.sin(yaw)
-                    ]
-                ]))
-            names.append(npc['type_id'])
-            ids.append(int(npc['id']))
-            num_points.append(npc.get('num_points', -1))
-            npc2world.append(_npc2world(npc, flip))
+        info = _ego_info(anno, folder, frame_idx, clip_dir, flip, anno_file)
+        info['sensors'] = _sensor_infos(anno, folder, frame_idx, flip,
+                                        anno_file)
+        info.update(
+            _box_infos(anno, info['sensors']['LIDAR_TOP']['world2lidar'],
+                       info['ego_yaw'], flip, last_positions))
     except KeyError as err:
         raise KeyError(f'{anno_file}: frame {folder}/{frame_idx:05d} has no '
                        f'key {err}') from None
-    info.update(
-        gt_ids=np.array(ids, dtype=np.int64),
-        gt_boxes=np.stack(boxes) if boxes else np.zeros((0, 9)),
-        gt_names=np.array(names),
-        num_points=np.array(num_points),
-        npc2world=np.stack(npc2world) if npc2world else np.zeros((0, 4, 4)))
     return info
 
 
