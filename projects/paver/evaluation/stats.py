@@ -8,7 +8,7 @@ Conventions for undefined values: a mean over zero entries is ``nan``; an
 AUROC with only one class present is ``nan``. Callers report ``nan`` rather
 than a made-up 0 or 0.5, so an empty split never looks like a result.
 """
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Callable, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.stats import rankdata
@@ -179,6 +179,86 @@ def scene_bootstrap(loss_sums: np.ndarray,
     if reference is not None:
         out['delta'] = float((loss_sums.sum() - reference.sum()) / total)
         boot_delta = boot - (mult @ reference) / boot_counts
+        out['delta_low'], out['delta_high'] = (
+            float(v) for v in np.percentile(boot_delta, q))
+    return out
+
+
+def scene_bootstrap_statistic(values: np.ndarray,
+                              scene_ids: np.ndarray,
+                              statistic: Callable[[np.ndarray, np.ndarray],
+                                                  float],
+                              reference: Optional[np.ndarray] = None,
+                              num_samples: int = 1000,
+                              seed: int = 0,
+                              alpha: float = 0.05) -> dict:
+    """Scene-level bootstrap of any per-entry statistic (and a paired delta).
+
+    The resampling is :func:`scene_bootstrap`'s (same generator, same draws
+    for a given seed and scene count): draw as many scenes as there are, with
+    replacement; an entry then counts as often as its scene was drawn. The
+    statistic sees the entries with those multiplicities as weights, so it
+    may be a quantity that is not a ratio of per-scene sums (a tail mean:
+    the worst entries of each resample are chosen afresh). With ``reference``
+    the same weights are given to the reference values, so the interval of
+    ``statistic(values) - statistic(reference)`` is paired.
+
+    Args:
+        values (np.ndarray): Per-entry values, shape (N,).
+        scene_ids (np.ndarray): Scene label of each entry (any hashable
+            dtype), shape (N,). Scenes are the distinct labels.
+        statistic (Callable): ``statistic(values, weights) -> float`` with
+            ``weights`` the non-negative integer multiplicities, float64,
+            shape (N,); all ones gives the point estimate.
+        reference (np.ndarray, optional): Per-entry values of the reference
+            condition on the same entries, shape (N,).
+        num_samples (int): Bootstrap resamples B.
+        seed (int): Seed of the resampling generator.
+        alpha (float): 1 - confidence; 0.05 gives percentile 95 % intervals.
+
+    Returns:
+        dict: ``mean`` (the statistic on all entries), ``low``, ``high``
+        (and ``delta``, ``delta_low``, ``delta_high`` with ``reference``).
+        Everything is ``nan`` when there are no entries.
+    """
+    values = np.asarray(values, dtype=np.float64).ravel()
+    scene_ids = np.asarray(scene_ids).ravel()
+    if values.shape != scene_ids.shape:
+        raise ValueError(f'scene_bootstrap_statistic: values shape '
+                         f'{values.shape} != scene_ids shape '
+                         f'{scene_ids.shape}')
+    if num_samples < 1:
+        raise ValueError(f'scene_bootstrap_statistic: num_samples must be '
+                         f'>= 1, got {num_samples}')
+    nan = float('nan')
+    out = dict(mean=nan, low=nan, high=nan)
+    if reference is not None:
+        reference = np.asarray(reference, dtype=np.float64).ravel()
+        if reference.shape != values.shape:
+            raise ValueError(f'scene_bootstrap_statistic: reference shape '
+                             f'{reference.shape} != values shape '
+                             f'{values.shape}')
+        out.update(delta=nan, delta_low=nan, delta_high=nan)
+    if values.size == 0:
+        return out
+    _, scene_index = np.unique(scene_ids, return_inverse=True)
+    n = int(scene_index.max()) + 1
+    ones = np.ones_like(values)
+    out['mean'] = float(statistic(values, ones))
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, n, size=(num_samples, n))
+    mult = np.zeros((num_samples, n), dtype=np.float64)
+    np.add.at(mult, (np.arange(num_samples)[:, None], draws), 1.0)
+    boot, boot_delta = [], []
+    for row in mult:
+        weights = row[scene_index]
+        boot.append(statistic(values, weights))
+        if reference is not None:
+            boot_delta.append(boot[-1] - statistic(reference, weights))
+    q = (100 * alpha / 2, 100 * (1 - alpha / 2))
+    out['low'], out['high'] = (float(v) for v in np.percentile(boot, q))
+    if reference is not None:
+        out['delta'] = out['mean'] - float(statistic(reference, ones))
         out['delta_low'], out['delta_high'] = (
             float(v) for v in np.percentile(boot_delta, q))
     return out
