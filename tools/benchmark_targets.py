@@ -66,15 +66,6 @@ MODEL_CONFIGS = tuple(
     for name in ('paver_vad-tiny', 'paver_vad-base'))
 
 
-def config_grid(path: str) -> BEVGrid:
-    """The ``bev_grid`` a model config states."""
-    from mmengine.config import Config
-    cfg = Config.fromfile(path)
-    if 'bev_grid' not in cfg:
-        raise KeyError(f'{path} defines no bev_grid')
-    return BEVGrid.build(dict(cfg.bev_grid))
-
-
 def load_sweep(data_dir: str) -> Tuple[np.ndarray, dict]:
     """The LIDAR_TOP sweep (N, 5) float32 and the info sample of a folder."""
     paths = glob.glob(osp.join(data_dir, '*LIDAR_TOP*.pcd.bin'))
@@ -360,7 +351,8 @@ def main() -> None:
     sweep, info = load_sweep(args.data_dir)
     sweep_path = glob.glob(osp.join(args.data_dir, '*LIDAR_TOP*.pcd.bin'))[0]
 
-    grids = [config_grid(p) for p in MODEL_CONFIGS]
+    from projects.paver.engine.runner_setup import load_config
+    grids = [BEVGrid.from_config(load_config(p)) for p in MODEL_CONFIGS]
     cold = None if args.skip_cold else cold_jit_cost(sweep_path, grids[0])
     t0 = time.perf_counter()
     from projects.paver.ops.evidence_map import build_evidence_map

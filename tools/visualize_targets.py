@@ -21,7 +21,7 @@ Inputs (the same as the dataset reads, through ``PaverNuScenesDataset``):
 
 The grid is ``bev_grid`` of ``--config``; ``--bev N`` redraws it at N x N
 cells over the same range. Library: :mod:`projects.paver.analysis
-.target_preview` and :mod:`projects.paver.visualization.target_renderer`.
+.visualize_targets` and :mod:`projects.paver.visualization.target_renderer`.
 
 Usage (from the project root)::
 
@@ -35,11 +35,12 @@ import os.path as osp
 from typing import Optional, Sequence
 
 import numpy as np
-from mmengine.config import Config
 
-from projects.paver.analysis.frozen_runner import config_bev_grid
-from projects.paver.analysis.target_preview import (load_samples, raw_boxes,
-                                                    run_targets, target_steps)
+from projects.paver.analysis.target_audit import target_shares
+from projects.paver.analysis.visualize_targets import (load_samples, raw_boxes,
+                                                       run_targets,
+                                                       target_steps)
+from projects.paver.engine.runner_setup import load_config
 from projects.paver.structures import BEVGrid
 from projects.paver.visualization.target_renderer import render_target_sample
 
@@ -94,7 +95,7 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[Sequence[str]] = None) -> list:
     args = parse_args(argv)
-    grid = config_bev_grid(Config.fromfile(args.config))
+    grid = BEVGrid.from_config(load_config(args.config))
     if args.bev is not None:
         grid = BEVGrid(grid.point_cloud_range, (args.bev, args.bev))
     info, speed = args.info, args.speed
@@ -110,10 +111,12 @@ def main(argv: Optional[Sequence[str]] = None) -> list:
             sample['ego_speed'], sample['speed_source'] = speed, 'given'
         results = run_targets(sample, steps)
         out = osp.join(args.out_dir, f"{results['token']}_{grid.h}.png")
-        stats = render_target_sample(
+        stats = target_shares(results, grid)
+        render_target_sample(
             results,
             out,
             grid,
+            stats,
             boxes.get(results['token']),
             camera=args.camera)
         all_stats.append(stats)

@@ -1,17 +1,26 @@
-"""Command lines of tools/analysis/ run as a user runs them, and the
-argument handling of the package functions they call (the end-to-end runs
-need a model and data; see test_frozen_runner.py and the tools' docs)."""
+"""Command lines of tools/analysis/ (their ``main`` in process; the two
+model tools also once in a fresh interpreter, as a user runs them, for
+import-time faults), and the argument handling of the package functions
+they call (the end-to-end runs need a model and data; see
+test_frozen_model.py and the tools' docs; the audit tool's fresh run is in
+test_target_audit.py)."""
 import os.path as osp
 import subprocess
 import sys
 
 import pytest
 
-from projects.paver.analysis.intervention_runner import intervention_names
-from projects.paver.analysis.probe_runner import probe_names
+from projects.paver.analysis.evidence_probes import probe_names
+from projects.paver.analysis.frozen_interventions import intervention_names
+from tests.conftest import load_tool
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-TOOLS = ('audit_targets', 'frozen_interventions', 'evidence_probes')
+#: What each tool takes after its config.
+TOOL_ARGS = dict(
+    audit_targets=(),
+    frozen_interventions=('ckpt.pth', ),
+    evidence_probes=('random', 'random'))
+TOOLS = tuple(TOOL_ARGS)
 
 
 def _run(tool: str, *args: str) -> subprocess.CompletedProcess:
@@ -42,15 +51,19 @@ def test_evidence_probes_names():
 
 
 @pytest.mark.parametrize('tool', TOOLS)
-def test_tools_name_a_missing_config(tool):
-    args = ['missing_cfg.py'] + {
-        'audit_targets': [],
-        'frozen_interventions': ['ckpt.pth'],
-        'evidence_probes': ['random', 'random']
-    }[tool]
-    proc = _run(tool, *args)
+def test_tools_name_a_missing_config(tool, capsys):
+    args = ['missing_cfg.py', *TOOL_ARGS[tool]]
+    module = load_tool(f'analysis/{tool}')
+    with pytest.raises(FileNotFoundError, match='missing_cfg.py'):
+        module.main(args)
+    with pytest.raises(SystemExit) as stop:
+        module.main(['--help'])
+    assert stop.value.code == 0 and '--cfg-options' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('tool', ('frozen_interventions', 'evidence_probes'))
+def test_tools_start_in_a_fresh_interpreter(tool):
+    proc = _run(tool, 'missing_cfg.py', *TOOL_ARGS[tool])
     assert proc.returncode != 0
     assert 'FileNotFoundError' in proc.stderr
     assert 'missing_cfg.py' in proc.stderr
-    usage = _run(tool, '--help')
-    assert usage.returncode == 0 and '--cfg-options' in usage.stdout

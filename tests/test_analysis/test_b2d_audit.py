@@ -7,14 +7,12 @@ third of the paper's 2.66 % of the cells on this grid.
 """
 import os.path as osp
 import re
-import subprocess
-import sys
 
 import numpy as np
 from mmengine.config import Config
 
 from tests.b2d_fixtures import b2d_demo  # noqa: F401
-from tests.conftest import PROJECT_ROOT
+from tests.conftest import PROJECT_ROOT, load_tool
 
 CONFIG = osp.join(PROJECT_ROOT, 'configs', 'paver',
                   'paver_uniad-tiny_1xb1-1e_b2d-demo.py')
@@ -26,20 +24,17 @@ NUSCENES_SAMPLER = [
 ]
 
 
-def _audit(demo, out, extra=()):
-    """Run the tool; (printed text, coverage %, forward share %)."""
-    proc = subprocess.run([
-        sys.executable, 'tools/analysis/audit_targets.py', CONFIG, '--out',
+def _audit(demo, out, capsys, extra=()):
+    """Run the tool's ``main``; (printed text, coverage %, forward
+    share %)."""
+    capsys.readouterr()
+    load_tool('analysis/audit_targets').main([
+        CONFIG, '--out',
         str(out), '--cfg-options',
         f'train_dataloader.dataset.data_root={demo["root"]}',
         f'train_dataloader.dataset.ann_file={demo["infos_train"]}', *extra
-    ],
-                          cwd=PROJECT_ROOT,
-                          capture_output=True,
-                          text=True,
-                          timeout=600)
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-3000:]
-    text = proc.stdout
+    ])
+    text = capsys.readouterr().out
     coverage = float(
         re.search(r'corridor coverage, % of BEV cells\s*\|\s*([0-9.]+)',
                   text).group(1))
@@ -50,8 +45,11 @@ def _audit(demo, out, extra=()):
     return text, coverage, forward
 
 
-def test_audit_prints_coverage_and_forward_share(b2d_demo, tmp_path):  # noqa
-    text, coverage, forward = _audit(b2d_demo, tmp_path / 'chosen')
+def test_audit_prints_coverage_and_forward_share(
+        b2d_demo,  # noqa: F811
+        tmp_path,
+        capsys):
+    text, coverage, forward = _audit(b2d_demo, tmp_path / 'chosen', capsys)
     print(text)
     assert 'BEV grid (H x W)' in text and '100 x 100' in text
     assert re.search(r'entries \(S x T x samples\) / valid\s*\|\s*504 / 504',
@@ -59,7 +57,7 @@ def test_audit_prints_coverage_and_forward_share(b2d_demo, tmp_path):  # noqa
     assert forward == 100.0
     assert 1.5 < coverage < 1.9  # measured 1.673 at the clip's 5 m/s
     assert osp.isfile(tmp_path / 'chosen' / 'audit_summary.json')
-    _, nus_coverage, nus_forward = _audit(b2d_demo, tmp_path / 'nus',
+    _, nus_coverage, nus_forward = _audit(b2d_demo, tmp_path / 'nus', capsys,
                                           NUSCENES_SAMPLER)
     assert nus_forward == 100.0
     assert 0.6 < nus_coverage < 1.0  # measured 0.823

@@ -1,4 +1,4 @@
-"""The target audit (projects/paver/analysis/target_audit.py, audit_runner.py
+"""The target audit (projects/paver/analysis/target_audit.py, audit_targets.py
 and tools/analysis/audit_targets.py): hand-built targets, edge cases, and
 the audit of the demo scene against counts taken directly from the packed
 targets of the full pipeline."""
@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 from mmengine.config import Config
 
-from projects.paver.analysis.audit_runner import (report_audit, run_audit,
-                                                  seed_steps, select_steps,
-                                                  split_dataset_cfg)
-from projects.paver.analysis.frozen_runner import prepare_config
+from projects.paver.analysis.audit_targets import (report_audit, run_audit,
+                                                   seed_steps, select_steps,
+                                                   split_dataset_cfg)
 from projects.paver.analysis.target_audit import (TargetAudit, histogram_edges,
                                                   sample_target_stats,
                                                   target_shares)
+from projects.paver.engine.runner_setup import import_registries, load_config
 from projects.paver.structures import NOMINAL_LIDAR2EGO, BEVGrid
 from projects.paver.visualization import save_audit_figures
 
@@ -311,7 +311,8 @@ def test_audit_of_the_pseudo_lidar_variant(demo_audit, tmp_path_factory):
     the actions only) is the LiDAR one, its evidence comes from depth."""
     lidar, _, _, options = demo_audit
     # Through the package functions the tool calls.
-    cfg = prepare_config(PSEUDO_CONFIG, dict(o.split('=', 1) for o in options))
+    cfg = import_registries(
+        load_config(PSEUDO_CONFIG, dict(o.split('=', 1) for o in options)))
     audit, dropped = run_audit(cfg, 'val')
     assert 'PaverPseudoLidarFromDepth' not in dropped
     assert 'PaverPseudoLidarFromDepth' in audit.samples[0]['step_times']

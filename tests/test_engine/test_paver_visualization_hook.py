@@ -19,7 +19,6 @@ from mmengine.visualization import Visualizer
 from mmdet3d.registry import HOOKS, MODELS
 from mmdet3d.structures import Det3DDataSample
 from mmdet3d.utils import register_all_modules
-from projects.paver.analysis.frozen_runner import config_bev_grid
 from projects.paver.engine import PaverVisualizationHook
 from projects.paver.structures import NOMINAL_LIDAR2EGO, BEVGrid
 
@@ -32,7 +31,8 @@ TINY_CFG = osp.join(PROJECT_ROOT, 'configs', 'paver', '_base_', 'models',
 IMG_HW, BEV, S, T = (64, 96), 20, 4, 3
 # VAD-Tiny's range at BEV x BEV cells.
 GRID = BEVGrid(
-    config_bev_grid(Config.fromfile(TINY_CFG)).point_cloud_range, (BEV, BEV))
+    BEVGrid.from_config(Config.fromfile(TINY_CFG)).point_cloud_range,
+    (BEV, BEV))
 # Rendered size: 2.5 in per panel x 5.6 in at 80 dpi.
 FULL_SHAPE, TARGETS_ONLY_SHAPE = (448, 1000, 3), (448, 600, 3)
 
@@ -167,6 +167,28 @@ def test_train_iteration_picture_and_model_state(model, tmp_path):
     assert all('pred_paver' not in s for s in batch['data_samples'])
 
 
+def test_grid_from_the_model(model, tmp_path):
+    """Without ``bev_grid`` the hook draws on the model's grid, also through
+    a model wrapper; a given grid is kept."""
+    for runner_model in (model, types.SimpleNamespace(module=model)):
+        hook = PaverVisualizationHook(interval=1, with_predictions=False)
+        assert hook.bev_grid is None
+        with mock.patch(
+                'projects.paver.engine.hooks.paver_visualization_hook.'
+                'is_model_wrapper', lambda m: m is not model):
+            hook.before_run(types.SimpleNamespace(model=runner_model))
+        assert hook.bev_grid == GRID == model.bev_grid
+    other = BEVGrid(GRID.point_cloud_range, (10, 10))
+    hook = PaverVisualizationHook(other, interval=1)
+    hook.before_run(types.SimpleNamespace(model=model))
+    assert hook.bev_grid == other
+    runner = _runner(model, tmp_path, 0)
+    hook = PaverVisualizationHook(interval=1, with_predictions=False)
+    hook.before_run(runner)
+    hook.after_train_iter(runner, 0, _batch(1))
+    assert osp.isfile(tmp_path / 'paver_vis' / 'train_iter_0000001.png')
+
+
 def test_predictions_are_the_models(model, tmp_path):
     hook = PaverVisualizationHook(GRID, interval=1)
     batch = _batch()
@@ -241,8 +263,10 @@ def test_bad_input():
         PaverVisualizationHook(GRID, interval=-1)
     with pytest.raises(ValueError, match='point_cloud_range'):
         PaverVisualizationHook(dict(point_cloud_range=(0, 1), bev_hw=(2, 2)))
-    with pytest.raises(TypeError, match='bev_grid'):
-        PaverVisualizationHook(interval=1)  # no default grid
+    # No grid given and none on the model: named when the run starts.
+    with pytest.raises(ValueError, match='no bev_grid.*Module'):
+        PaverVisualizationHook(interval=1).before_run(
+            types.SimpleNamespace(model=torch.nn.Module()))
     hook = PaverVisualizationHook(GRID, interval=1, with_predictions=False)
     batch = _batch(1)
     del batch['data_samples'][0].gt_paver

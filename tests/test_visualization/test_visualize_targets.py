@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 from mmengine.config import Config
 
-from projects.paver.analysis.frozen_runner import config_bev_grid
-from projects.paver.analysis.target_preview import (load_samples, raw_boxes,
-                                                    run_targets, target_steps)
+from projects.paver.analysis.target_audit import target_shares
+from projects.paver.analysis.visualize_targets import (load_samples, raw_boxes,
+                                                       run_targets,
+                                                       target_steps)
+from projects.paver.structures import BEVGrid
 from projects.paver.visualization import render_target_sample
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
@@ -22,7 +24,7 @@ CONFIG = osp.join(ROOT, 'configs', 'paver',
 
 @pytest.fixture(scope='module')
 def grid():
-    return config_bev_grid(Config.fromfile(CONFIG))
+    return BEVGrid.from_config(Config.fromfile(CONFIG))
 
 
 def test_real_frame_picture_and_stats(nuscenes_demo_dir, grid, tmp_path):
@@ -31,8 +33,14 @@ def test_real_frame_picture_and_stats(nuscenes_demo_dir, grid, tmp_path):
     sample['ego_speed'], sample['speed_source'] = 7.5, 'given'
     results = run_targets(sample, target_steps(grid))
     out = str(tmp_path / 'real.png')
-    stats = render_target_sample(
-        results, out, grid, raw_boxes(info).get(results['token']), camera=True)
+    stats = target_shares(results, grid)
+    render_target_sample(
+        results,
+        out,
+        grid,
+        stats,
+        raw_boxes(info).get(results['token']),
+        camera=True)
     mask, valid = results['corridor_mask'], results['target_valid']
     assert mask.shape == grid.bev_hw == (100, 100)
     assert stats['coverage'] == pytest.approx(mask.mean())

@@ -17,7 +17,7 @@ grid is the config's ``bev_grid``.
 Run it before pretraining: a coverage far from the paper's ~2.66 % of cells, a
 forward share below ~100 %, many invalid entries or mostly ``default`` speeds
 mean the targets are not what the method expects. The work is done by
-:mod:`projects.paver.analysis.audit_runner`.
+:mod:`projects.paver.analysis.audit_targets`.
 """
 import argparse
 import os.path as osp
@@ -25,10 +25,10 @@ from typing import Optional, Sequence
 
 from mmengine.config import DictAction
 
-from projects.paver.analysis.audit_runner import (DEFAULT_SKIP_PATTERNS,
-                                                  SPLIT_LOADERS, report_audit,
-                                                  run_audit)
-from projects.paver.analysis.frozen_runner import prepare_config
+from projects.paver.analysis.audit_targets import (DEFAULT_SKIP_PATTERNS,
+                                                   SPLIT_LOADERS, report_audit,
+                                                   run_audit)
+from projects.paver.engine.runner_setup import import_registries, load_config
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
@@ -64,7 +64,7 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
     args = parse_args(argv)
-    cfg = prepare_config(args.config, args.cfg_options)
+    cfg = import_registries(load_config(args.config, args.cfg_options))
     out = args.out or osp.join('work_dirs', 'audit_targets',
                                osp.splitext(osp.basename(args.config))[0])
     skip = ('Pack', ) if args.keep_images else DEFAULT_SKIP_PATTERNS

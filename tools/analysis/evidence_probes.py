@@ -18,7 +18,7 @@ checkpoints). Per region and checkpoint a multinomial logistic regression on
 standardised features is fitted on training scenes and scored by macro
 one-vs-rest ROC-AUC on held-out scenes (held-out samples if the split has one
 scene). Labels are the LiDAR evidence map of the pipeline. The work is done
-by :func:`projects.paver.analysis.probe_runner.run_evidence_probes`.
+by :func:`projects.paver.analysis.evidence_probes.run_evidence_probes`.
 """
 import argparse
 from typing import Optional, Sequence
@@ -26,8 +26,9 @@ from typing import Optional, Sequence
 from mmengine.config import DictAction
 from mmengine.logging import print_log
 
-from projects.paver.analysis.frozen_runner import prepare_config, write_json
-from projects.paver.analysis.probe_runner import run_evidence_probes
+from projects.paver.analysis.evidence_probes import run_evidence_probes
+from projects.paver.analysis.frozen_model import write_json
+from projects.paver.engine.runner_setup import import_registries, load_config
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
@@ -76,7 +77,7 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
     args = parse_args(argv)
-    cfg = prepare_config(args.config, args.cfg_options)
+    cfg = import_registries(load_config(args.config, args.cfg_options))
     run = run_evidence_probes(
         cfg,
         args.checkpoints,

@@ -24,7 +24,8 @@ resampled with replacement, paired across rows). With a single scene the
 scene intervals collapse to the point; ``--bootstrap-unit sample`` then
 resamples samples instead (narrower than the truth: samples of a scene are
 correlated). The work is done by
-:func:`projects.paver.analysis.intervention_runner.run_frozen_interventions`.
+:func:`projects.paver.analysis.frozen_interventions
+.run_frozen_interventions`.
 """
 import argparse
 from typing import Optional, Sequence
@@ -32,10 +33,11 @@ from typing import Optional, Sequence
 from mmengine.config import DictAction
 from mmengine.logging import print_log
 
-from projects.paver.analysis.frozen_runner import prepare_config, write_json
-from projects.paver.analysis.intervention_runner import \
+from projects.paver.analysis.frozen_interventions import \
     run_frozen_interventions
+from projects.paver.analysis.frozen_model import write_json
 from projects.paver.analysis.interventions import INTERVENTIONS
+from projects.paver.engine.runner_setup import import_registries, load_config
 
 
 def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
@@ -88,7 +90,7 @@ def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
     args = parse_args(argv)
-    cfg = prepare_config(args.config, args.cfg_options)
+    cfg = import_registries(load_config(args.config, args.cfg_options))
     run = run_frozen_interventions(
         cfg,
         args.checkpoint,

@@ -2,7 +2,7 @@
 BCE per scene, bootstrap scenes, format the paper's table.
 
 The model-free pieces live here so that the numbers can be tested on
-synthetic heads; :mod:`.intervention_runner` feeds them a frozen model over
+synthetic heads; :mod:`.frozen_interventions` feeds them a frozen model over
 a dataset split (``tools/analysis/frozen_interventions.py``).
 """
 from typing import (Callable, Dict, Iterable, List, Optional, Sequence, Tuple,

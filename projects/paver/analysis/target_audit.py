@@ -1,6 +1,6 @@
 """Statistics of PAVER's sparse action targets over a dataset split.
 
-Used by :mod:`.audit_runner` (``tools/analysis/audit_targets.py``, run
+Used by :mod:`.audit_targets` (``tools/analysis/audit_targets.py``, run
 before pretraining), by ``tools/visualize_targets.py`` (its per-sample
 figures) and by their tests, which check the numbers against counts taken
 directly from the targets. numpy only; the figures are drawn by

@@ -1,4 +1,5 @@
-"""Config preparation shared by ``tools/train.py`` and ``tools/test.py``."""
+"""Config loading for the tools: ``tools/train.py`` and ``tools/test.py``
+(:func:`load_cfg`), the analysis tools and the benchmarks."""
 import os.path as osp
 from typing import Optional
 
@@ -9,6 +10,20 @@ from mmengine.config import Config
 from projects.paver.transfer import allow_runner_checkpoints
 
 
+def load_config(config: str, cfg_options: Optional[dict] = None) -> Config:
+    """Read a config file and apply ``--cfg-options`` overrides.
+
+    Raises:
+        FileNotFoundError: naming the config.
+    """
+    if not osp.isfile(config):
+        raise FileNotFoundError(f'config not found: {config}')
+    cfg = Config.fromfile(config)
+    if cfg_options:
+        cfg.merge_from_dict(cfg_options)
+    return cfg
+
+
 def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
              launcher: str) -> Config:
     """A config with the command-line options both entry points share.
@@ -17,7 +32,8 @@ def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
         config (str): Config file.
         work_dir (str, optional): ``--work-dir``; default
             ``work_dirs/<config name>``.
-        cfg_options (dict, optional): ``--cfg-options`` overrides.
+        cfg_options (dict, optional): ``--cfg-options`` overrides (a
+            ``launcher`` among them wins over ``launcher``).
         launcher (str): ``none``, ``pytorch``, ``slurm`` or ``mpi``.
 
     Returns:
@@ -29,12 +45,7 @@ def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
     Raises:
         FileNotFoundError: naming the config.
     """
-    if not osp.isfile(config):
-        raise FileNotFoundError(f'config not found: {config}')
-    cfg = Config.fromfile(config)
-    cfg.launcher = launcher
-    if cfg_options:
-        cfg.merge_from_dict(cfg_options)
+    cfg = load_config(config, {'launcher': launcher, **(cfg_options or {})})
     cfg.work_dir = work_dir or cfg.get('work_dir') or osp.join(
         'work_dirs',
         osp.splitext(osp.basename(config))[0])
@@ -47,6 +58,18 @@ def load_cfg(config: str, work_dir: Optional[str], cfg_options: Optional[dict],
                                                  {})['backend'] = 'gloo'
         if launcher == 'pytorch':
             start_cpu_process_group(cfg)
+    return cfg
+
+
+def import_registries(cfg: Config) -> Config:
+    """Import the config's ``custom_imports`` and set its default registry
+    scope, as mmengine's Runner does before it builds anything; returns
+    ``cfg``."""
+    from mmengine.registry import init_default_scope
+    from mmengine.utils import import_modules_from_strings
+    if cfg.get('custom_imports'):
+        import_modules_from_strings(**cfg.custom_imports)
+    init_default_scope(cfg.get('default_scope', 'mmdet3d'))
     return cfg
 
 

@@ -69,6 +69,25 @@ class BEVGrid:
                              f'{grid!r}')
         return cls(grid['point_cloud_range'], grid['bev_hw'])
 
+    @classmethod
+    def from_config(cls, cfg: Mapping[str, Any]) -> 'BEVGrid':
+        """The grid a config states once: its top-level ``bev_grid``, set in
+        the model ``_base_`` file.
+
+        Args:
+            cfg (Mapping): A full config (``mmengine.Config``) or its dict.
+
+        Raises:
+            KeyError: naming the config's file when it has no ``bev_grid``.
+        """
+        grid = cfg.get('bev_grid')
+        if grid is None:
+            raise KeyError(
+                f"config {getattr(cfg, 'filename', None) or ''} has no "
+                'top-level bev_grid (dict(point_cloud_range=[6 values], '
+                'bev_hw=(H, W)), defined in configs/paver/_base_/models/)')
+        return cls.build(grid)
+
     def to_dict(self) -> Dict[str, list]:
         """The config form, ``dict(point_cloud_range=[6], bev_hw=[H, W])``."""
         return dict(

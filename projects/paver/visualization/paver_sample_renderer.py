@@ -1,6 +1,6 @@
 """One sample's evidence, corridor, targets and predictions as an RGB image
 (the picture of ``PaverVisualizationHook``)."""
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 import numpy as np
 
@@ -74,28 +74,9 @@ def render_paver_sample(gt: Dict[str, np.ndarray],
     """
     from matplotlib.figure import Figure
 
-    for key in SAMPLE_FIELDS:
-        if key not in gt:
-            raise KeyError(f'render_paver_sample: gt has no {key!r} (found '
-                           f'{sorted(gt)})')
-    g = {k: _numpy(v) for k, v in gt.items()}
-    p = None if pred is None else {k: _numpy(v) for k, v in pred.items()}
+    g, panels = _panels(gt, pred)
     valid = g['target_valid'].astype(bool)
     centers = g['action_centers']
-    if centers.shape[-1:] != (2, ) or centers.shape[:-1] != valid.shape:
-        raise ValueError('render_paver_sample: action_centers must be (S, T, '
-                         f'2) and target_valid (S, T), got {centers.shape}, '
-                         f'{valid.shape}')
-    flat_centers, flat_valid = centers.reshape(-1, 2), valid.reshape(-1)
-    panels = [('risk target', g['risk_target'], None),
-              ('unknown target', g['unknown_target'], None)]
-    if p is not None:
-        panels.insert(1, ('risk predicted', p['risk_score'],
-                          _masked_bce(p['risk_logit'], g['risk_target'], valid)
-                          if 'risk_logit' in p else None))
-        panels.append(('unknown predicted', p['unknown_score'],
-                       _masked_bce(p['unknown_logit'], g['unknown_target'],
-                                   valid) if 'unknown_logit' in p else None))
     # Figure, not pyplot: no global state and no backend switch in the
     # trainer.
     fig = Figure(figsize=(2.5 * (1 + len(panels)), 5.6), dpi=dpi)
@@ -110,30 +91,8 @@ def render_paver_sample(gt: Dict[str, np.ndarray],
     scatter = None
     for ax, (name, values, bce) in zip(axes[1:], panels):
         draw_evidence(ax, g['evidence_map'], corridor, bev_grid, alpha=0.45)
-        vals = _numpy(values).reshape(-1)
-        scatter = ax.scatter(
-            flat_centers[flat_valid, 0],
-            flat_centers[flat_valid, 1],
-            c=vals[flat_valid],
-            cmap='plasma',
-            vmin=0.0,
-            vmax=1.0,
-            s=14,
-            edgecolors='none',
-            zorder=3)
-        if (~flat_valid).any():
-            ax.scatter(
-                flat_centers[~flat_valid, 0],
-                flat_centers[~flat_valid, 1],
-                marker='x',
-                color='0.5',
-                s=8,
-                linewidths=0.6,
-                zorder=3)
-        mean = float(
-            vals[flat_valid].mean()) if flat_valid.any() else float('nan')
-        sub = f'mean {mean:.3f}' + ('' if bce is None else f', BCE {bce:.3f}')
-        ax.set_title(f'{name}\n{sub}', fontsize=8)
+        scatter = _draw_entries(ax, centers.reshape(-1, 2), valid.reshape(-1),
+                                _numpy(values).reshape(-1), name, bce)
     for ax in axes:
         draw_ego(ax, lidar2ego)
         ax.tick_params(labelsize=6)
@@ -146,3 +105,62 @@ def render_paver_sample(gt: Dict[str, np.ndarray],
     if title:
         fig.suptitle(title, fontsize=9)
     return figure_to_rgb(fig)
+
+
+def _panels(gt: Dict[str, np.ndarray],
+            pred: Optional[Dict[str, np.ndarray]]) -> Tuple[dict, list]:
+    """``gt`` as numpy, checked, and the entry panels ``(name, values (S,
+    T), BCE or None)``: risk target, [risk predicted,] unknown target,
+    [unknown predicted]."""
+    for key in SAMPLE_FIELDS:
+        if key not in gt:
+            raise KeyError(f'render_paver_sample: gt has no {key!r} (found '
+                           f'{sorted(gt)})')
+    g = {k: _numpy(v) for k, v in gt.items()}
+    p = None if pred is None else {k: _numpy(v) for k, v in pred.items()}
+    valid = g['target_valid'].astype(bool)
+    centers = g['action_centers']
+    if centers.shape[-1:] != (2, ) or centers.shape[:-1] != valid.shape:
+        raise ValueError('render_paver_sample: action_centers must be (S, T, '
+                         f'2) and target_valid (S, T), got {centers.shape}, '
+                         f'{valid.shape}')
+    panels = [('risk target', g['risk_target'], None),
+              ('unknown target', g['unknown_target'], None)]
+    if p is not None:
+        panels.insert(1, ('risk predicted', p['risk_score'],
+                          _masked_bce(p['risk_logit'], g['risk_target'], valid)
+                          if 'risk_logit' in p else None))
+        panels.append(('unknown predicted', p['unknown_score'],
+                       _masked_bce(p['unknown_logit'], g['unknown_target'],
+                                   valid) if 'unknown_logit' in p else None))
+    return g, panels
+
+
+def _draw_entries(ax, centers: np.ndarray, valid: np.ndarray,
+                  values: np.ndarray, name: str, bce: Optional[float]):
+    """One entry panel: ``values`` (S*T,) in [0, 1] at the valid
+    ``centers`` (S*T, 2), invalid ones as grey crosses, the mean (and BCE)
+    in the title; returns the scatter for the colour bar."""
+    scatter = ax.scatter(
+        centers[valid, 0],
+        centers[valid, 1],
+        c=values[valid],
+        cmap='plasma',
+        vmin=0.0,
+        vmax=1.0,
+        s=14,
+        edgecolors='none',
+        zorder=3)
+    if (~valid).any():
+        ax.scatter(
+            centers[~valid, 0],
+            centers[~valid, 1],
+            marker='x',
+            color='0.5',
+            s=8,
+            linewidths=0.6,
+            zorder=3)
+    mean = float(values[valid].mean()) if valid.any() else float('nan')
+    sub = f'mean {mean:.3f}' + ('' if bce is None else f', BCE {bce:.3f}')
+    ax.set_title(f'{name}\n{sub}', fontsize=8)
+    return scatter

@@ -11,7 +11,7 @@ camera beside it.
 """
 import os
 import os.path as osp
-from typing import Dict, Optional, Sequence
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 
@@ -35,8 +35,9 @@ def box_corners(box: Sequence[float]) -> np.ndarray:
 def render_target_sample(results: dict,
                          out_file: str,
                          bev_grid: GridLike,
+                         shares: Mapping[str, float],
                          boxes: Optional[np.ndarray] = None,
-                         camera: bool = False) -> Dict[str, float]:
+                         camera: bool = False) -> None:
     """Draw one sample whose target keys are filled and write a PNG.
 
     Args:
@@ -48,25 +49,23 @@ def render_target_sample(results: dict,
             ``speed_source`` and ``images`` (for ``camera``).
         out_file (str): PNG path (its folder is created).
         bev_grid (BEVGrid | dict): The grid of the maps.
+        shares (Mapping[str, float]): The sample's figures for the title:
+            ``coverage``, ``forward``, ``valid``, ``risk``, ``unknown``
+            (fractions, as
+            :func:`projects.paver.analysis.target_audit.target_shares`
+            gives them).
         boxes (np.ndarray, optional): (N, 7+) mmdet3d LiDAR boxes to
             outline.
         camera (bool): Put ``CAM_FRONT`` beside the BEV when its image file
             exists.
-
-    Returns:
-        dict: The sample's figures
-        (:func:`projects.paver.analysis.target_audit.target_shares`).
     """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    from ..analysis.target_audit import target_shares
-
     grid = BEVGrid.build(bev_grid)
     emap = results['evidence_map']
     mask = results['corridor_mask']
-    stats = target_shares(results, grid)
     front = None
     if camera:
         img = results.get('images', {}).get('CAM_FRONT', {}).get('img_path')
@@ -105,10 +104,10 @@ def render_target_sample(results: dict,
         f"{results.get('token', '?')[:12]}  v0={results['ego_speed']:.1f} "
         f"m/s ({results.get('speed_source', 'given')})\n"
         f'evidence {emap.shape[0]}x{emap.shape[1]}; corridor '
-        f"{100 * stats['coverage']:.2f} % of cells, "
-        f"{100 * stats['forward']:.0f} % ahead; valid "
-        f"{100 * stats['valid']:.0f} %; mean r {stats['risk']:.2f} u "
-        f"{stats['unknown']:.2f}",
+        f"{100 * shares['coverage']:.2f} % of cells, "
+        f"{100 * shares['forward']:.0f} % ahead; valid "
+        f"{100 * shares['valid']:.0f} %; mean r {shares['risk']:.2f} u "
+        f"{shares['unknown']:.2f}",
         fontsize=9)
     if front is not None:
         cax = fig.add_axes([0.52, 0.3, 0.46, 0.4])
@@ -118,4 +117,3 @@ def render_target_sample(results: dict,
     os.makedirs(osp.dirname(osp.abspath(out_file)), exist_ok=True)
     fig.savefig(out_file, dpi=80)
     plt.close(fig)
-    return stats

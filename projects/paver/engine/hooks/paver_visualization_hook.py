@@ -61,8 +61,9 @@ class PaverVisualizationHook(Hook):
     main process draws.
 
     Args:
-        bev_grid (BEVGrid | dict): The grid of the evidence map and the
-            corridor: the config's ``bev_grid``.
+        bev_grid (BEVGrid | dict, optional): The grid of the evidence map
+            and the corridor; None takes the model's (``model.bev_grid``)
+            when the run starts.
         interval (int): Training iterations between pictures; 0 disables.
         val_interval (int): Validation / test batches between pictures; 0
             disables.
@@ -78,7 +79,7 @@ class PaverVisualizationHook(Hook):
     priority = 'LOW'
 
     def __init__(self,
-                 bev_grid: GridLike,
+                 bev_grid: Optional[GridLike] = None,
                  interval: int = 500,
                  val_interval: int = 50,
                  max_val_images: int = 1,
@@ -97,7 +98,7 @@ class PaverVisualizationHook(Hook):
         self.sample_index = int(sample_index)
         self.with_predictions = with_predictions
         self.out_dir = out_dir
-        self.bev_grid = BEVGrid.build(bev_grid)
+        self.bev_grid = None if bev_grid is None else BEVGrid.build(bev_grid)
         self.dpi = int(dpi)
         self._val_drawn = 0
 
@@ -139,6 +140,17 @@ class PaverVisualizationHook(Hook):
         return {k: v[0] for k, v in batch.items()}
 
     # ------------------------------------------------------------------ hooks
+    def before_run(self, runner) -> None:
+        if self.bev_grid is None:
+            model = runner.model
+            if is_model_wrapper(model):
+                model = model.module
+            if getattr(model, 'bev_grid', None) is None:
+                raise ValueError(
+                    'PaverVisualizationHook: no bev_grid given and the model '
+                    f'{type(model).__name__} has none')
+            self.bev_grid = BEVGrid.build(model.bev_grid)
+
     def after_train_iter(self,
                          runner,
                          batch_idx: int,

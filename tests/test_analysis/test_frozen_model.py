@@ -15,9 +15,8 @@ from mmdet3d.structures import Det3DDataSample
 from projects.paver.analysis.frozen_controls import (CONTROL_FIELDS,
                                                      InterventionAccumulator,
                                                      run_controls)
-from projects.paver.analysis.frozen_runner import (build_frozen_model,
-                                                   config_bev_grid,
-                                                   forward_bev)
+from projects.paver.analysis.frozen_model import (build_frozen_model,
+                                                  forward_bev)
 from projects.paver.analysis.interventions import make_cell_permutation
 from projects.paver.evaluation.stats import bce_with_logits
 from projects.paver.structures import BEVGrid
@@ -40,7 +39,7 @@ def cfg() -> Config:
     import projects.paver.models  # noqa: F401  (registers the modules)
     init_default_scope('mmdet3d')
     base = Config.fromfile(MODEL_CFG)
-    grid = BEVGrid(config_bev_grid(base).point_cloud_range, (BEV, BEV))
+    grid = BEVGrid(BEVGrid.from_config(base).point_cloud_range, (BEV, BEV))
     model = copy.deepcopy(base.model.to_dict())
     model['img_backbone'].update(depth=18)
     model['img_neck'].update(in_channels=[512])
@@ -146,9 +145,9 @@ def test_correct_row_equals_predict(cfg):
                  'action_permutation'):
         assert summary[name]['risk']['delta'] != 0.0, name
     # The grid the controls permute is the config's.
-    assert config_bev_grid(cfg).bev_hw == (BEV, BEV) == bev.shape[2:]
+    assert BEVGrid.from_config(cfg).bev_hw == (BEV, BEV) == bev.shape[2:]
     with pytest.raises(KeyError, match='no top-level bev_grid'):
-        config_bev_grid(Config(dict(model=cfg.model)))
+        BEVGrid.from_config(Config(dict(model=cfg.model)))
 
 
 def _on_grid(node, grid: dict):
@@ -166,17 +165,17 @@ def _on_grid(node, grid: dict):
 def test_runners_on_the_demo(cfg, demo_scene, tmp_path):
     """The tools' loops (interventions and probes) on the demo's val split
     with the reduced model, its grid stated once for every step."""
-    from projects.paver.analysis.frozen_runner import prepare_config
-    from projects.paver.analysis.intervention_runner import \
+    from projects.paver.analysis.evidence_probes import run_evidence_probes
+    from projects.paver.analysis.frozen_interventions import \
         run_frozen_interventions
     from projects.paver.analysis.interventions import INTERVENTIONS
-    from projects.paver.analysis.probe_runner import run_evidence_probes
     from projects.paver.analysis.probes import REGIONS
+    from projects.paver.engine.runner_setup import (import_registries,
+                                                    load_config)
 
-    demo = prepare_config(
-        DEMO_CFG,
-        dict(
-            **{
+    demo = import_registries(
+        load_config(
+            DEMO_CFG, {
                 'val_dataloader.dataset.data_root': demo_scene['root'] + '/',
                 'val_dataloader.dataset.ann_file': demo_scene['infos_val']
             }))

@@ -21,7 +21,7 @@ from typing import Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 from mmengine.config import Config, ConfigDict
 
-from .frozen_runner import config_bev_grid
+from ..structures import BEVGrid
 from .target_audit import TargetAudit
 
 __all__ = [
@@ -154,17 +154,18 @@ def run_audit(cfg: Config,
     """
     from mmengine.registry import init_default_scope
 
-    from mmdet3d.registry import DATASETS, TRANSFORMS
+    from mmdet3d.registry import DATASETS
 
     init_default_scope(cfg.get('default_scope', 'mmdet3d'))
-    grid = config_bev_grid(cfg)
+    grid = BEVGrid.from_config(cfg)
     dataset_cfg = split_dataset_cfg(cfg, split)
     steps, dropped = select_steps(dataset_cfg.pop('pipeline'), skip_patterns)
     if seed is not None:
         steps, _ = seed_steps(steps, seed)
-    dataset_cfg['pipeline'] = []
+    # The dataset builds the steps: it gives them its grid and image scale.
+    dataset_cfg['pipeline'] = steps
     dataset = DATASETS.build(dataset_cfg)
-    transforms = [s if callable(s) else TRANSFORMS.build(s) for s in steps]
+    transforms = dataset.pipeline.transforms
     names = [type(t).__name__ for t in transforms]
     audit = TargetAudit(grid)
     random.seed(0 if seed is None else seed)

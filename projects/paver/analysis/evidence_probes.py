@@ -10,8 +10,8 @@ from mmengine.config import Config
 from mmengine.logging import print_log
 
 from ..structures.paver_targets import stack_targets
-from .frozen_runner import (build_frozen_model, build_split, forward_bev,
-                            iterate_batches)
+from .frozen_model import (build_frozen_model, build_split, forward_bev,
+                           iterate_batches)
 from .probes import (ProbeDataset, format_per_class_table, format_probe_table,
                      probe_regions, region_masks, select_cells)
 
@@ -51,7 +51,8 @@ def run_evidence_probes(cfg: Config,
     region, and log the tables.
 
     Args:
-        cfg (Config): Config from :func:`.frozen_runner.prepare_config`.
+        cfg (Config): Config with its registries imported
+            (:func:`projects.paver.engine.runner_setup.import_registries`).
         checkpoints (Sequence[str]): Checkpoint paths or ``'random'``.
         names (Sequence[str], optional): Column names; see
             :func:`probe_names`.

@@ -1,5 +1,5 @@
-"""Run a frozen PAVER model over a dataset split for the analysis tools
-(:mod:`.intervention_runner`, :mod:`.probe_runner`).
+"""A frozen PAVER model over a dataset split, for the analyses of a
+pretrained model (:mod:`.frozen_interventions`, :mod:`.evidence_probes`).
 
 The model is used only through its public pieces: ``data_preprocessor``,
 ``extract_feat`` (BEV features F (B, C, H, W)) and ``paver_head`` (the
@@ -8,7 +8,7 @@ The model is used only through its public pieces: ``data_preprocessor``,
 """
 import logging
 import os.path as osp
-from typing import Iterator, List, Optional, Sequence, Tuple
+from typing import Iterator, List, Sequence, Tuple
 
 import numpy as np
 import torch
@@ -17,43 +17,10 @@ from mmengine.dataset import pseudo_collate
 from mmengine.logging import MMLogger, print_log
 from torch import Tensor, nn
 
-from ..structures import BEVGrid
-
 __all__ = [
-    'prepare_config', 'config_bev_grid', 'build_frozen_model', 'build_split',
-    'scene_tokens_of', 'iterate_batches', 'forward_bev', 'write_json'
+    'build_frozen_model', 'build_split', 'scene_tokens_of', 'iterate_batches',
+    'forward_bev', 'write_json'
 ]
-
-
-def prepare_config(config: str, cfg_options: Optional[dict] = None) -> Config:
-    """Load a config, apply overrides, import its ``custom_imports`` and set
-    the default registry scope (as mmengine's Runner would)."""
-    from mmengine.registry import init_default_scope
-    from mmengine.utils import import_modules_from_strings
-    if not osp.isfile(config):
-        raise FileNotFoundError(f'config not found: {config}')
-    cfg = Config.fromfile(config)
-    if cfg_options:
-        cfg.merge_from_dict(cfg_options)
-    if cfg.get('custom_imports'):
-        import_modules_from_strings(**cfg.custom_imports)
-    init_default_scope(cfg.get('default_scope', 'mmdet3d'))
-    return cfg
-
-
-def config_bev_grid(cfg: Config) -> BEVGrid:
-    """The config's BEV grid (its top-level ``bev_grid``, stated once in the
-    model base config and read by every step).
-
-    Raises:
-        KeyError: naming the config when it has no ``bev_grid``.
-    """
-    if cfg.get('bev_grid') is None:
-        raise KeyError(f'config {cfg.filename} has no top-level bev_grid '
-                       '(dict(point_cloud_range=[6 values], bev_hw=(H, W)), '
-                       'defined in configs/paver/_base_/models/)')
-    grid = cfg.bev_grid
-    return BEVGrid.build(grid.to_dict() if hasattr(grid, 'to_dict') else grid)
 
 
 def build_frozen_model(
