@@ -1,32 +1,63 @@
-"""Every config in configs/paver/ parses and its model builds."""
+"""Every config in configs/paver/ parses, its model builds, its name states
+its batch and epochs, and its datasets give every step the model's grid."""
+import functools
 import glob
 import os.path as osp
+import re
+from types import SimpleNamespace
 
 import pytest
 from mmengine.config import Config
 
-from mmdet3d.registry import MODELS
+from mmdet3d.registry import DATASETS, HOOKS, MODELS
 from projects.paver.structures import BEVGrid
 from tests.conftest import PROJECT_ROOT
 
 CONFIGS = sorted(glob.glob(osp.join(PROJECT_ROOT, 'configs', 'paver', '*.py')))
 # Spec section 5: PAVER head sizes.
 HEAD_PARAMS = {'30k': 28450, '90k': 93986}
+# mmdet3d's scheme {algo}_{components}_{G}xb{B}-{sched}-{N}e_{data}.py.
+NAME = re.compile(r'^paver_[a-z0-9-]+_(\d+)xb(\d+)-(?:[a-z]+-)?(\d+)e_'
+                  r'[a-z0-9-]+\.py$')
+SPLITS = ('train', 'val', 'test')
 
 
-def test_configs_found():
-    assert len(CONFIGS) >= 7
+@functools.lru_cache(maxsize=None)
+def _built(path: str):
+    """``(cfg, model)`` of a config, built once per test run."""
+    cfg = Config.fromfile(path)
+    return cfg, MODELS.build(cfg.model)
+
+
+def _steps(cfg: Config, split: str) -> list:
+    """The split's transforms as its dataset builds them (no info file is
+    read)."""
+    dataset = DATASETS.build(
+        dict(cfg[f'{split}_dataloader'].dataset, lazy_init=True))
+    return dataset.pipeline.transforms
+
+
+@pytest.mark.parametrize('path', CONFIGS, ids=osp.basename)
+def test_config_name_states_batch_and_epochs(path):
+    name = osp.basename(path)
+    match = NAME.match(name)
+    assert match, f'{name} does not follow {NAME.pattern}'
+    _, batch, epochs = (int(g) for g in match.groups())
+    cfg = Config.fromfile(path)
+    assert cfg.train_dataloader.batch_size == batch
+    assert cfg.train_cfg.max_epochs == cfg.max_epochs == epochs
+    cosine = cfg.param_scheduler[-1]
+    assert cosine.type == 'CosineAnnealingLR' and cosine.T_max == epochs
 
 
 @pytest.mark.parametrize('path', CONFIGS, ids=osp.basename)
 def test_config_builds(path):
-    cfg = Config.fromfile(path)
+    cfg, model = _built(path)
     assert cfg.default_scope == 'mmdet3d'
     assert cfg.custom_imports['imports'] == [
         'projects.paver.datasets', 'projects.paver.models',
         'projects.paver.evaluation', 'projects.paver.engine'
     ]
-    model = MODELS.build(cfg.model)
     name = osp.basename(path)
     head_params = sum(p.numel() for p in model.paver_head.parameters())
     expected = next((n for k, n in HEAD_PARAMS.items() if f'-{k}_' in name),
@@ -39,18 +70,16 @@ def test_config_builds(path):
     grid = (100, 100) if tiny or uniad else (200, 200)
     assert model.pts_bbox_head.bev_embedding.weight.shape == (grid[0] *
                                                               grid[1], 256)
-    pipeline = cfg.train_dataloader.dataset.pipeline
-    evidence = next(t for t in pipeline
-                    if t['type'] == 'LidarEvidenceTransform')
-    assert tuple(evidence['bev_grid']['bev_hw']) == grid
-    scale = next(t for t in pipeline
-                 if t['type'] == 'PaverMultiViewScalePad')['scale']
+    steps = {type(t).__name__: t for t in _steps(cfg, 'train')}
+    assert steps['LidarEvidenceTransform'].bev_grid.bev_hw == grid
     # The Bench2Drive demo's one reduction: images scaled 0.25 on CPU.
     full = 0.25 if name.endswith('_b2d-demo.py') else 1.0
-    assert scale == (full if uniad else 0.4 if tiny else 0.8)
+    assert steps['PaverMultiViewScalePad'].scale == (
+        full if uniad else 0.4 if tiny else 0.8)
     b2d = name.endswith('_b2d.py') or name.endswith('_b2d-demo.py')
     assert cfg.train_dataloader.dataset.type == ('PaverB2DDataset' if b2d else
                                                  'PaverNuScenesDataset')
+    assert steps['ActionSampler'].num_slots == (28 if uniad else 12)
     assert list(cfg.bev_grid.point_cloud_range) == ([
         -51.2, -51.2, -5.0, 51.2, 51.2, 3.0
     ] if uniad else [-15.0, -30.0, -2.0, 15.0, 30.0, 2.0])
@@ -62,49 +91,37 @@ def test_config_builds(path):
     assert model.paver_head.use_action_state == ('noactionstate' not in name)
 
 
-def _grid_users(cfg: Config) -> list:
-    """``(where, bev_grid)`` of every data step and hook that takes a grid."""
-    users = []
-    for split in ('train', 'val', 'test'):
-        for i, step in enumerate(cfg[f'{split}_dataloader'].dataset.pipeline):
-            if 'bev_grid' in step:
-                users.append(
-                    (f'{split} pipeline[{i}] {step.type}', step.bev_grid))
-    for i, hook in enumerate(cfg.get('custom_hooks', [])):
-        if 'bev_grid' in hook:
-            users.append((f'custom_hooks[{i}] {hook.type}', hook.bev_grid))
-    return users
-
-
 @pytest.mark.parametrize('path', CONFIGS, ids=osp.basename)
 def test_every_step_reads_the_one_grid(path):
     """The grid is stated once (the model _base_'s ``bev_grid``): the
     encoder, the PAVER head, the evidence and target steps of every split
-    and the visualisation hook all hold that grid; no data step or hook is
-    left with the dataset _base_'s None placeholders."""
-    cfg = Config.fromfile(path)
-    model = MODELS.build(cfg.model)
+    (given the grid by their dataset) and the visualisation hook (from the
+    model) all hold that grid."""
+    cfg, model = _built(path)
     grid = model.pts_bbox_head.bev_grid
-    assert BEVGrid.build(cfg.bev_grid) == grid
+    assert BEVGrid.from_config(cfg) == grid == model.bev_grid
     assert model.paver_head.bev_grid == grid
-    users = _grid_users(cfg)
-    types = {where.split()[-1] for where, _ in users}
-    assert {
-        'LidarEvidenceTransform', 'PaverActionTargets',
-        'PaverVisualizationHook'
-    } <= types
-    for where, value in users:
-        grid.check_equal(value, 'the model', where)
-    for split in ('train', 'val', 'test'):
-        for step in cfg[f'{split}_dataloader'].dataset.pipeline:
-            assert None not in step.values(), (split, step)
-    for hook in cfg.custom_hooks:
-        assert None not in hook.values(), hook
+    for split in SPLITS:
+        users = [t for t in _steps(cfg, split) if hasattr(t, 'bev_grid')]
+        assert {type(t).__name__
+                for t in users
+                } == {'LidarEvidenceTransform', 'PaverActionTargets'}
+        for step in users:
+            grid.check_equal(step.bev_grid, 'the model',
+                             f'{split} {type(step).__name__}')
+    hooks = [
+        HOOKS.build(h) for h in cfg.custom_hooks
+        if h.type == 'PaverVisualizationHook'
+    ]
+    assert len(hooks) == 1
+    hooks[0].before_run(SimpleNamespace(model=model))
+    assert hooks[0].bev_grid == grid
 
 
 def test_base_is_a_delta_with_the_same_pipeline():
     """VAD-Base changes grid and scale, not the pipeline's steps; the
-    pseudo-LiDAR config changes only the points source."""
+    pseudo-LiDAR config changes only the points source; the UniAD-Tiny
+    demo is its recipe on the demo clip, with its 28 action slots."""
 
     def steps(name, split='train'):
         cfg = Config.fromfile(osp.join(PROJECT_ROOT, 'configs', 'paver', name))
@@ -117,3 +134,15 @@ def test_base_is_a_delta_with_the_same_pipeline():
         'PaverPseudoLidarFromDepth' if t == 'PaverLoadPointsFromFile' else t
         for t in steps('paver_vad-tiny_4xb4-cosine-20e_nus.py', 'val')
     ]
+    recipe = Config.fromfile(
+        osp.join(PROJECT_ROOT, 'configs', 'paver',
+                 'paver_uniad-tiny_4xb4-cosine-20e_b2d.py'))
+    demo = Config.fromfile(
+        osp.join(PROJECT_ROOT, 'configs', 'paver',
+                 'paver_uniad-tiny_1xb1-1e_b2d-demo.py'))
+    assert demo.model == dict(
+        recipe.model,
+        img_backbone=dict(recipe.model.img_backbone, init_cfg=None))
+    for split in SPLITS:
+        assert demo[f'{split}_dataloader'].dataset.pipeline == recipe[
+            f'{split}_dataloader'].dataset.pipeline

@@ -32,23 +32,12 @@ model = dict(
     pts_bbox_head=dict(
         transformer=dict(encoder=dict(transformerlayers=_layer_))))
 
-# VAD's grid and the nuScenes action-sampler defaults: on its 0.15 x 0.3 m
-# cells the K = 5 lateral queries of a pose hit 5 cells, as on nuScenes.
-# The model's BEV grid and image scale into the data steps and hooks, as in
-# paver_vad-tiny_4xb4-cosine-20e_nus.py.
-_from_model_ = dict(bev_grid=_base_.bev_grid, scale=_base_.img_scale)
-train_pipeline = [{
-    k: _from_model_.get(k) if v is None else v
-    for k, v in step.items()
-} for step in _base_.train_pipeline]
-test_pipeline = [{
-    k: _from_model_.get(k) if v is None else v
-    for k, v in step.items()
-} for step in _base_.test_pipeline]
-custom_hooks = [{
-    k: _from_model_.get(k) if v is None else v
-    for k, v in hook.items()
-} for hook in _base_.custom_hooks]
-train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
-val_dataloader = dict(dataset=dict(pipeline=test_pipeline))
+# The model's grid and image scale for the datasets, which give them to the
+# steps that leave bev_grid / scale None. The action sampler keeps the
+# nuScenes defaults: on VAD's 0.15 x 0.3 m cells the K = 5 lateral queries of
+# a pose hit 5 cells, as on nuScenes.
+_grid_ = dict(
+    dataset=dict(bev_grid=_base_.bev_grid, img_scale=_base_.img_scale))
+train_dataloader = _grid_
+val_dataloader = _grid_
 test_dataloader = val_dataloader

@@ -17,21 +17,10 @@ model = dict(
             type='Pretrained',
             checkpoint='torchvision://resnet50')))
 
-# The model's BEV grid and image scale into the data steps and hooks, as in
-# paver_vad-tiny_4xb4-cosine-20e_nus.py.
-_from_model_ = dict(bev_grid=_base_.bev_grid, scale=_base_.img_scale)
-train_pipeline = [{
-    k: _from_model_.get(k) if v is None else v
-    for k, v in step.items()
-} for step in _base_.train_pipeline]
-test_pipeline = [{
-    k: _from_model_.get(k) if v is None else v
-    for k, v in step.items()
-} for step in _base_.test_pipeline]
-custom_hooks = [{
-    k: _from_model_.get(k) if v is None else v
-    for k, v in hook.items()
-} for hook in _base_.custom_hooks]
-train_dataloader = dict(dataset=dict(pipeline=train_pipeline))
-val_dataloader = dict(dataset=dict(pipeline=test_pipeline))
+# The model's grid and image scale for the datasets, which give them to the
+# steps that leave bev_grid / scale None.
+_grid_ = dict(
+    dataset=dict(bev_grid=_base_.bev_grid, img_scale=_base_.img_scale))
+train_dataloader = _grid_
+val_dataloader = _grid_
 test_dataloader = val_dataloader

@@ -9,8 +9,8 @@
 # within ~1 m of it.
 _base_ = ['./paver_vad-tiny_4xb4-cosine-20e_nus.py']
 
-# stride 8: every 8th pixel row and column, ~20k points per 1600 x 900
-# camera, ~120k per sample (~0.1 s per sample with the PNG decoding).
+# stride 8: every 8th pixel row and column, at most 200 x 112 = 22,400
+# points per 1600 x 900 camera, 134,400 per sample of six.
 _points_ = dict(
     type='PaverPseudoLidarFromDepth',
     depth_suffix='.depth.png',

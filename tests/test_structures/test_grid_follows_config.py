@@ -1,11 +1,13 @@
 """A non-default BEV grid set through one config value: 50 x 50 cells over
 x in [-10, 10), y in [-20, 20) (0.4 m x 0.8 m). The configs are copied and
 only the ``bev_grid`` statement of the model _base_ is replaced; then the
-encoder, the PAVER head, the evidence map, the targets and the picture hook
-built from that config all work on the new grid."""
+encoder, the PAVER head, the evidence map and the targets (the steps the
+datasets build) and the picture hook (on the model) built from that config
+all work on the new grid."""
 import os.path as osp
 import re
 import shutil
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,7 +18,7 @@ from mmengine.config import Config
 import projects.paver.datasets  # noqa: F401  (registers the transforms)
 import projects.paver.engine  # noqa: F401  (registers the hook)
 import projects.paver.models  # noqa: F401  (registers the model)
-from mmdet3d.registry import HOOKS, MODELS, TRANSFORMS
+from mmdet3d.registry import DATASETS, HOOKS, MODELS
 from projects.paver.structures import (FREE, NOMINAL_LIDAR2EGO, OCCUPIED,
                                        BEVGrid)
 from tests.conftest import PROJECT_ROOT
@@ -45,9 +47,18 @@ def cfg(tmp_path_factory) -> Config:
     return Config.fromfile(str(root / EXPERIMENT))
 
 
+@pytest.fixture(scope='module')
+def model(cfg):
+    return MODELS.build(cfg.model)
+
+
 def _step(cfg: Config, name: str, split: str = 'train'):
-    pipeline = cfg[f'{split}_dataloader'].dataset.pipeline
-    return TRANSFORMS.build(next(s for s in pipeline if s.type == name))
+    """The ``name`` step as the split's dataset builds it (no info file is
+    read)."""
+    dataset = DATASETS.build(
+        dict(cfg[f'{split}_dataloader'].dataset, lazy_init=True))
+    return next(
+        t for t in dataset.pipeline.transforms if type(t).__name__ == name)
 
 
 def _sweep() -> np.ndarray:
@@ -63,8 +74,7 @@ def _sweep() -> np.ndarray:
     return pts
 
 
-def test_model_follows_the_grid(cfg):
-    model = MODELS.build(cfg.model)
+def test_model_follows_the_grid(cfg, model):
     assert BEVGrid.build(cfg.bev_grid) == GRID
     assert model.bev_grid == GRID and model.paver_head.bev_grid == GRID
     encoder = model.pts_bbox_head
@@ -149,7 +159,7 @@ def test_head_samples_the_grid(cfg):
             torch.zeros(1, 100, 100, dtype=torch.bool))
 
 
-def test_picture_follows_the_grid(cfg):
+def test_picture_follows_the_grid(cfg, model):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -158,6 +168,7 @@ def test_picture_follows_the_grid(cfg):
     hooks = [h for h in cfg.custom_hooks if h.type == 'PaverVisualizationHook']
     assert len(hooks) == 1
     hook = HOOKS.build(hooks[0])
+    hook.before_run(SimpleNamespace(model=model))
     assert hook.bev_grid == GRID
     # The hook's grid sets the drawn extent; a map of another grid is
     # refused, not drawn stretched.

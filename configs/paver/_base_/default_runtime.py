@@ -26,11 +26,9 @@ env_cfg = dict(
     dist_cfg=dict(backend='nccl'))
 
 # Evidence map, corridor, targets and predictions of one sample every 500
-# iterations, to <work_dir>/paver_vis and to TensorBoard. bev_grid: the
-# model's, filled in by the experiment file.
-custom_hooks = [
-    dict(type='PaverVisualizationHook', bev_grid=None, interval=500)
-]
+# iterations, to <work_dir>/paver_vis and to TensorBoard, on the model's
+# BEV grid.
+custom_hooks = [dict(type='PaverVisualizationHook', interval=500)]
 vis_backends = [
     dict(type='LocalVisBackend'),
     dict(type='TensorboardVisBackend')

@@ -1,26 +1,19 @@
 """Bench2Drive (CARLA) frames for PAVER pretraining, from Bench2DriveZoo's
 ``b2d_infos_*.pkl``."""
-import logging
 import os.path as osp
-from typing import Callable, List, Sequence, Union
+from typing import List
 
-import mmengine
 import numpy as np
-from mmengine.dataset import BaseDataset
-from mmengine.logging import print_log
 from pyquaternion import Quaternion
 
 from mmdet3d.registry import DATASETS
 from projects.paver.structures import B2D_CAMERA_ORDER
 from .ego_speed import assign_speed, speed_problem
-from .paver_nuscenes_dataset import _pad44
-from .samplers import split_epoch_index
-
-SPEED_SOURCES = ('ego_vel', 'ego_pose', 'default')
+from .paver_base_dataset import PaverBaseDataset, camera_entry
 
 
 @DATASETS.register_module()
-class PaverB2DDataset(BaseDataset):
+class PaverB2DDataset(PaverBaseDataset):
     """Bench2Drive frames with six cameras and the LiDAR sweep.
 
     Reads the info files of Bench2DriveZoo's ``mmcv/datasets/prepare_B2D.py``
@@ -69,81 +62,37 @@ class PaverB2DDataset(BaseDataset):
     missing reading and falls back likewise.
 
     Args:
-        ann_file (str): Info file (relative to ``data_root`` unless
-            absolute).
         data_root (str): Bench2Drive root holding the clip folders named by
             ``folder`` (``data_path`` of the cameras is relative to it).
-        pipeline (list): Data transforms.
-        default_speed (float): Ego speed (m/s) when neither the speedometer
-            nor neighbouring poses give one.
-        max_speed (float): Largest plausible ego speed (m/s).
         max_pose_gap (float): Largest time gap (s) between two frames for
             their pose difference to count as a speed (frames without boxes
             are dropped from the infos, so neighbours can be apart).
         frame_rate (float): Frames per second of ``frame_idx``; Bench2Drive
             records at 10 Hz.
-        check_files (bool): Raise ``FileNotFoundError`` naming the file and
-            the frame when a sweep or an image is missing.
-        test_mode (bool): Evaluation mode.
-        **kwargs: Passed to :class:`mmengine.dataset.BaseDataset`.
+        **kwargs: The other arguments of :class:`PaverBaseDataset`.
     """
 
     METAINFO = dict(dataset='bench2drive', cameras=B2D_CAMERA_ORDER)
 
-    def __init__(self,
-                 ann_file: str,
-                 data_root: str = '',
-                 pipeline: Sequence[Union[dict, Callable]] = (),
-                 default_speed: float = 5.0,
-                 max_speed: float = 50.0,
-                 max_pose_gap: float = 0.75,
-                 frame_rate: float = 10.0,
-                 check_files: bool = True,
-                 test_mode: bool = False,
-                 **kwargs) -> None:
-        problem = speed_problem(default_speed, max_speed)
-        if problem:
-            raise ValueError(f'PaverB2DDataset: default_speed is {problem}')
+    NUM_PTS_FEATS = 3
+    ENTRY = 'frame'
+
+    def __init__(self, *args, frame_rate: float = 10.0, **kwargs) -> None:
         if not frame_rate > 0:
             raise ValueError(f'PaverB2DDataset: frame_rate must be > 0, got '
                              f'{frame_rate}')
-        self.default_speed = float(default_speed)
-        self.max_speed = float(max_speed)
-        self.max_pose_gap = float(max_pose_gap)
         self.frame_rate = float(frame_rate)
-        self.check_files = check_files
-        super().__init__(
-            ann_file=ann_file,
-            data_root=data_root,
-            pipeline=list(pipeline),
-            test_mode=test_mode,
-            **kwargs)
+        super().__init__(*args, **kwargs)
 
     # ------------------------------------------------------------------ load
-    def load_data_list(self) -> List[dict]:
-        """Read the info list into sample dicts."""
-        if not osp.isfile(self.ann_file):
-            raise FileNotFoundError(f'info file not found: {self.ann_file}')
-        infos = mmengine.load(self.ann_file)
+    def _parse_infos(self, infos: object) -> List[dict]:
+        """The info list as sample dicts."""
         if not isinstance(infos, (list, tuple)):
             raise ValueError(
                 f'{self.ann_file}: expected a list of frame dicts as '
                 "Bench2DriveZoo's prepare_B2D.py writes, got "
                 f'{type(infos).__name__}')
-        if not infos:
-            raise ValueError(f'{self.ann_file}: the info file lists no '
-                             'frames (an empty split?)')
-        samples = [self._parse(info) for info in infos]
-        self._assign_speeds(samples)
-        fallbacks = [s for s in samples if s['speed_fallback']]
-        if fallbacks:
-            print_log(
-                f'{self.ann_file}: {len(fallbacks)} of {len(samples)} '
-                'frames skipped an unusable ego speed, e.g. frame '
-                f"{fallbacks[0]['token']}: {fallbacks[0]['speed_fallback']}",
-                logger='current',
-                level=logging.WARNING)
-        return samples
+        return [self._parse(info) for info in infos]
 
     def _matrix(self, value: object, token: str, key: str) -> np.ndarray:
         mat = np.asarray(value, dtype=np.float64)
@@ -179,12 +128,9 @@ class PaverB2DDataset(BaseDataset):
                         f'{self.ann_file}: frame {token}: sensors[{cam!r}]'
                         f"['intrinsic'] must be 3x3, got {intrinsic.shape}")
                 lidar2cam = np.linalg.inv(cam2ego) @ lidar2ego
-                images[cam] = dict(
-                    img_path=osp.join(self.data_root,
-                                      sensors[cam]['data_path']),
-                    cam2img=intrinsic.tolist(),
-                    lidar2cam=lidar2cam.tolist(),
-                    lidar2img=(_pad44(intrinsic) @ lidar2cam).tolist())
+                images[cam] = camera_entry(
+                    osp.join(self.data_root, sensors[cam]['data_path']),
+                    intrinsic, lidar2cam)
             ego_vel = info['ego_vel']
             speed = ego_vel[0] if len(ego_vel) else None
             if isinstance(speed, np.ndarray) and speed.shape == ():
@@ -256,35 +202,3 @@ class PaverB2DDataset(BaseDataset):
                                                    speed)
             assign_speed(sample, measured, neighbours, self.max_pose_gap,
                          self.default_speed, self.max_speed, missing)
-
-    # ------------------------------------------------------------------ get
-    def get_data_info(self, idx: int) -> dict:
-        """Frame ``idx`` with the list-form keys the transforms read, and
-        ``epoch`` (int): the training epoch when ``idx`` comes from
-        :class:`PaverEpochSampler` (``epoch * len(self) + i``), else 0.
-
-        Raises:
-            FileNotFoundError: With ``check_files``, when the sweep or an
-                image is missing; the message names the file and the frame.
-        """
-        # PaverEpochSampler encodes the epoch in the index.
-        epoch, idx = split_epoch_index(idx, len(self))
-        info = super().get_data_info(idx)
-        info['epoch'] = epoch
-        if self.check_files:
-            paths = [('LiDAR sweep', info['lidar_path'])
-                     ] + [(f'{cam} image', cam_info['img_path'])
-                          for cam, cam_info in info['images'].items()]
-            for what, path in paths:
-                if not osp.isfile(path):
-                    raise FileNotFoundError(
-                        f'{what} of frame {info["token"]} not found: {path}')
-        cams = list(info['images'].values())
-        info['lidar_points'] = dict(
-            lidar_path=info['lidar_path'], num_pts_feats=3)
-        info['img_filename'] = [c['img_path'] for c in cams]
-        info['cam2img'] = [_pad44(c['cam2img']) for c in cams]
-        info['lidar2cam'] = [np.asarray(c['lidar2cam']) for c in cams]
-        info['lidar2img'] = [np.asarray(c['lidar2img']) for c in cams]
-        info['num_views'] = len(cams)
-        return info

@@ -1,21 +1,15 @@
 """nuScenes keyframes for PAVER pretraining, from VAD or mmdet3d v1.1 info
 files."""
-import logging
 import os.path as osp
-from typing import Callable, List, Sequence, Union
+from typing import List, Sequence, Union
 
-import mmengine
 import numpy as np
-from mmengine.dataset import BaseDataset
-from mmengine.logging import print_log
 from pyquaternion import Quaternion
 
 from mmdet3d.registry import DATASETS
 from projects.paver.structures import VAD_CAMERA_ORDER
 from .ego_speed import assign_speed, speed_problem
-from .samplers import split_epoch_index
-
-SPEED_SOURCES = ('can_bus', 'ego_pose', 'default')
+from .paver_base_dataset import PaverBaseDataset, camera_entry, pad44
 
 _FORMAT_HELP = (
     "expected either VAD's info format, dict(infos=[...], metadata=...) as "
@@ -37,14 +31,6 @@ def _rigid(rotation: Union[np.ndarray, Sequence[float]],
     return mat
 
 
-def _pad44(mat: Sequence[Sequence[float]]) -> np.ndarray:
-    """A 3x3 or 4x4 matrix as a 4x4 float64 array."""
-    mat = np.asarray(mat, dtype=np.float64)
-    out = np.eye(4)
-    out[:mat.shape[0], :mat.shape[1]] = mat
-    return out
-
-
 def _yaw(rotation: np.ndarray) -> float:
     """Yaw (rad) of a rotation matrix: heading of its x axis in the xy
     plane, as nuScenes' ``quaternion_yaw``."""
@@ -52,7 +38,7 @@ def _yaw(rotation: np.ndarray) -> float:
 
 
 @DATASETS.register_module()
-class PaverNuScenesDataset(BaseDataset):
+class PaverNuScenesDataset(PaverBaseDataset):
     """nuScenes keyframes with six cameras and the LiDAR sweep.
 
     Reads both info formats in use: VAD's ``vad_nuscenes_infos_temporal_*.pkl``
@@ -95,13 +81,10 @@ class PaverNuScenesDataset(BaseDataset):
       and why, and loading logs how many samples fell back.
 
     Args:
-        ann_file (str): Info file path (relative to ``data_root`` unless
-            absolute).
         data_root (str): nuScenes root. Relative LiDAR and image paths are
             resolved against it; paths holding a ``samples/`` or ``sweeps/``
             folder are re-rooted there, so VAD infos written with
             ``./data/nuscenes/samples/...`` work from any folder.
-        pipeline (list): Data transforms.
         default_speed (float): Ego speed (m/s) when neither the CAN bus nor
             neighbouring poses give one. 5 m/s is a typical urban speed at
             which the rule-based rollouts still span the forward corridor.
@@ -111,75 +94,31 @@ class PaverNuScenesDataset(BaseDataset):
         max_pose_gap (float): Largest time gap (s) between two keyframes for
             their pose difference to count as a speed measurement; nuScenes
             keyframes are 0.5 s apart.
-        check_files (bool): Raise ``FileNotFoundError`` naming the file and the
-            sample token when a LiDAR or image file is missing.
-        test_mode (bool): Evaluation mode.
-        **kwargs: Passed to :class:`mmengine.dataset.BaseDataset`.
+        **kwargs: The other arguments of :class:`PaverBaseDataset`.
     """
 
     METAINFO = dict(dataset='nuscenes', cameras=VAD_CAMERA_ORDER)
 
-    def __init__(self,
-                 ann_file: str,
-                 data_root: str = '',
-                 pipeline: Sequence[Union[dict, Callable]] = (),
-                 default_speed: float = 5.0,
-                 max_speed: float = 50.0,
-                 max_pose_gap: float = 0.75,
-                 check_files: bool = True,
-                 test_mode: bool = False,
-                 **kwargs) -> None:
-        problem = speed_problem(default_speed, max_speed)
-        if problem:
-            raise ValueError(f'PaverNuScenesDataset: default_speed is '
-                             f'{problem}')
-        self.default_speed = float(default_speed)
-        self.max_speed = float(max_speed)
-        self.max_pose_gap = float(max_pose_gap)
-        self.check_files = check_files
-        super().__init__(
-            ann_file=ann_file,
-            data_root=data_root,
-            pipeline=list(pipeline),
-            test_mode=test_mode,
-            **kwargs)
-
     # ------------------------------------------------------------------ load
-    def load_data_list(self) -> List[dict]:
-        """Read the info file, whatever its format, into sample dicts."""
-        if not osp.isfile(self.ann_file):
-            raise FileNotFoundError(f'info file not found: {self.ann_file}')
-        annotations = mmengine.load(self.ann_file)
+    def _parse_infos(self, annotations: object) -> List[dict]:
+        """VAD or mmdet3d v1.1 infos, whatever the format, as sample
+        dicts."""
         if isinstance(annotations, dict) and 'infos' in annotations:
             self._metainfo.setdefault('info_format', 'vad')
             self._metainfo.update(annotations.get('metadata') or {})
-            samples = [self._parse_vad(info) for info in annotations['infos']]
-        elif isinstance(annotations, dict) and 'data_list' in annotations:
+            return [self._parse_vad(info) for info in annotations['infos']]
+        if isinstance(annotations, dict) and 'data_list' in annotations:
             self._metainfo.setdefault('info_format', 'mmdet3d')
             for key, value in (annotations.get('metainfo') or {}).items():
                 self._metainfo.setdefault(key, value)
-            samples = [
+            return [
                 self._parse_mmdet3d(info) for info in annotations['data_list']
             ]
-        else:
-            found = (
-                sorted(annotations)
-                if isinstance(annotations, dict) else type(annotations))
-            raise ValueError(f'{self.ann_file}: unknown info format (found '
-                             f'{found}); {_FORMAT_HELP}')
-        if not samples:
-            raise ValueError(f'{self.ann_file}: the info file lists no '
-                             'samples (an empty split?)')
-        self._assign_speeds(samples)
-        fallbacks = [s for s in samples if s['speed_fallback']]
-        if fallbacks:
-            print_log(
-                f'{self.ann_file}: {len(fallbacks)} of {len(samples)} '
-                'samples skipped an unusable ego speed, e.g. sample '
-                f"{fallbacks[0]['token']}: {fallbacks[0]['speed_fallback']}",
-                logger='current',
-                level=logging.WARNING)
-        return samples
+        found = (
+            sorted(annotations)
+            if isinstance(annotations, dict) else type(annotations))
+        raise ValueError(f'{self.ann_file}: unknown info format (found '
+                         f'{found}); {_FORMAT_HELP}')
 
     def _resolve(self, path: str) -> str:
         """Absolute path of a LiDAR or image file named in an info file."""
@@ -191,15 +130,6 @@ class PaverNuScenesDataset(BaseDataset):
                 path = osp.join(*parts[parts.index(folder):])
                 break
         return osp.join(self.data_root, path)
-
-    def _camera_entry(self, img_path: str, cam2img: np.ndarray,
-                      lidar2cam: np.ndarray) -> dict:
-        cam2img44 = _pad44(cam2img)
-        return dict(
-            img_path=self._resolve(img_path),
-            cam2img=np.asarray(cam2img, dtype=np.float64)[:3, :3].tolist(),
-            lidar2cam=lidar2cam.tolist(),
-            lidar2img=(cam2img44 @ lidar2cam).tolist())
 
     def _parse_vad(self, info: dict) -> dict:
         """One VAD info entry -> sample dict."""
@@ -215,9 +145,9 @@ class PaverNuScenesDataset(BaseDataset):
                 # sensor2lidar maps camera points into the LiDAR frame.
                 cam2lidar = _rigid(cam_info['sensor2lidar_rotation'],
                                    cam_info['sensor2lidar_translation'])
-                images[cam] = self._camera_entry(cam_info['data_path'],
-                                                 cam_info['cam_intrinsic'],
-                                                 np.linalg.inv(cam2lidar))
+                images[cam] = camera_entry(
+                    self._resolve(cam_info['data_path']),
+                    cam_info['cam_intrinsic'], np.linalg.inv(cam2lidar))
             sample = dict(
                 token=info['token'],
                 scene_token=info.get('scene_token', ''),
@@ -263,15 +193,17 @@ class PaverNuScenesDataset(BaseDataset):
         """One mmdet3d v1.1 ``data_list`` entry -> sample dict."""
         token = info.get('token', '?')
         try:
-            lidar2ego = _pad44(info['lidar_points']['lidar2ego'])
-            ego2global = _pad44(info['ego2global'])
+            lidar2ego = pad44(info['lidar_points']['lidar2ego'])
+            ego2global = pad44(info['ego2global'])
             images = {}
             for cam in VAD_CAMERA_ORDER:
                 cam_info = info['images'][cam]
-                images[cam] = self._camera_entry(
-                    osp.join(
-                        self.data_prefix.get(cam, ''), cam_info['img_path']),
-                    cam_info['cam2img'], _pad44(cam_info['lidar2cam']))
+                images[cam] = camera_entry(
+                    self._resolve(
+                        osp.join(
+                            self.data_prefix.get(cam, ''),
+                            cam_info['img_path'])), cam_info['cam2img'],
+                    pad44(cam_info['lidar2cam']))
             lidar_path = osp.join(
                 self.data_prefix.get('pts', ''),
                 info['lidar_points']['lidar_path'])
@@ -331,40 +263,3 @@ class PaverNuScenesDataset(BaseDataset):
                 ]
             assign_speed(sample, measured, neighbours, self.max_pose_gap,
                          self.default_speed, self.max_speed)
-
-    # ------------------------------------------------------------------ get
-    def get_data_info(self, idx: int) -> dict:
-        """Sample ``idx`` with the list-form keys the transforms read, and
-        ``epoch`` (int): the training epoch when ``idx`` comes from
-        :class:`PaverEpochSampler` (``epoch * len(self) + i``), else 0.
-
-        Raises:
-            FileNotFoundError: With ``check_files``, when the sweep or an image
-                is missing; the message names the file and the sample token.
-        """
-        # PaverEpochSampler encodes the epoch in the index.
-        epoch, idx = split_epoch_index(idx, len(self))
-        info = super().get_data_info(idx)
-        info['epoch'] = epoch
-        paths = [('LiDAR sweep', info['lidar_path'])
-                 ] + [(f'{cam} image', cam_info['img_path'])
-                      for cam, cam_info in info['images'].items()]
-        if self.check_files:
-            for what, path in paths:
-                if not osp.isfile(path):
-                    raise FileNotFoundError(
-                        f'{what} of sample {info["token"]} not found: {path}')
-        info['lidar_points'] = dict(
-            lidar_path=info['lidar_path'], num_pts_feats=5)
-        info['img_filename'] = [c['img_path'] for c in info['images'].values()]
-        info['cam2img'] = [
-            _pad44(c['cam2img']) for c in info['images'].values()
-        ]
-        info['lidar2cam'] = [
-            np.asarray(c['lidar2cam']) for c in info['images'].values()
-        ]
-        info['lidar2img'] = [
-            np.asarray(c['lidar2img']) for c in info['images'].values()
-        ]
-        info['num_views'] = len(info['images'])
-        return info

@@ -196,8 +196,9 @@ def contract_from_paver_config(cfg: Mapping) -> 'OrderedDict':
 
     Reads the model (encoder numbers, ``bev_grid``, FPN, CAN bus, pillar
     points), the data preprocessor (normalisation), the
-    ``PaverMultiViewScalePad`` step (scale, padding) and the dataset type
-    (camera order). Rows it cannot read are None.
+    ``PaverMultiViewScalePad`` step (scale, or the dataset's ``img_scale``
+    where the step leaves it None; padding) and the dataset type (camera
+    order). Rows it cannot read are None.
 
     Args:
         cfg (Mapping): The full config (e.g. ``mmengine.Config``, or the
@@ -235,8 +236,12 @@ def contract_from_paver_config(cfg: Mapping) -> 'OrderedDict':
             tuple(float(v) for v in pre['std']),
             bool(pre.get('bgr_to_rgb', False))).to_meta()
     scale_pad = _pipeline_step(cfg, 'PaverMultiViewScalePad')
-    if scale_pad is not None and scale_pad.get('scale') is not None:
-        scale = float(scale_pad['scale'])
+    scale = None if scale_pad is None else scale_pad.get('scale')
+    if scale_pad is not None and scale is None:
+        # The step leaves its scale to the dataset (PaverBaseDataset).
+        scale = _get(cfg, 'train_dataloader.dataset.img_scale')
+    if scale is not None:
+        scale = float(scale)
         row['img_scale'] = scale
         row['img_padded_size'] = list(
             padded_size(scale, int(scale_pad.get('size_divisor', 32))))

@@ -274,17 +274,22 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
             pipeline=[]))
     frame_of = {fr['sample_token']: k for k, fr in enumerate(meta['frames'])}
     # The LiDAR steps of the main config against the pseudo-LiDAR config's.
-    steps = {}
+    steps, built = {}, {}
     for path in (CONFIG, PSEUDO_CONFIG):
-        for step in Config.fromfile(path).val_dataloader.dataset.pipeline:
+        val = Config.fromfile(path).val_dataloader.dataset
+        for step in val.pipeline:
             steps.setdefault(step['type'], []).append(step)
-    load = TRANSFORMS.build(steps['PaverLoadPointsFromFile'][0])
-    pseudo = TRANSFORMS.build(steps['PaverPseudoLidarFromDepth'][0])
+        # As the dataset builds them: with the model's grid.
+        val_set = DATASETS.build(dict(val, lazy_init=True))
+        for step in val_set.pipeline.transforms:
+            built.setdefault(type(step).__name__, step)
+    load = built['PaverLoadPointsFromFile']
+    pseudo = built['PaverPseudoLidarFromDepth']
     evidence_cfg, evidence_cfg_pseudo = steps['LidarEvidenceTransform']
     # the rest of the pipeline unchanged
     assert evidence_cfg == evidence_cfg_pseudo
-    evidence = TRANSFORMS.build(evidence_cfg)
-    grid = BEVGrid.build(evidence_cfg['bev_grid'])
+    evidence = built['LidarEvidenceTransform']
+    grid = evidence.bev_grid
     n_lidar = n_hit = n_pseudo = n_pseudo_hit = 0
     agree = []
     for idx in range(len(dataset)):

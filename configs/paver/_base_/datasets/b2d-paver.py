@@ -6,8 +6,8 @@
 # Bench2DriveZoo's order (FRONT, FRONT_LEFT, FRONT_RIGHT, BACK, BACK_LEFT,
 # BACK_RIGHT), not VAD's nuScenes order. A delta on nus-paver.py: the same
 # steps, loaders, sampler and metric, with the Bench2Drive dataset and its
-# LiDAR loader; the BEV grid and image scale stay None for the experiment
-# file to fill from the model _base_.
+# LiDAR loader; the steps' BEV grid and image scale are the dataset's, set
+# by the experiment file from the model _base_.
 _base_ = ['./nus-paver.py']
 
 dataset_type = 'PaverB2DDataset'

@@ -1,8 +1,9 @@
 # nuScenes keyframes with VAD's info files, and PAVER's sparse action targets
 # from the LiDAR sweep. What the model fixes, the BEV grid and the image
 # scale, is stated once in the model _base_ (``bev_grid``, ``img_scale``):
-# here those arguments are None, and the experiment file, which sees both
-# _base_ files, fills them in (see paver_vad-tiny_4xb4-cosine-20e_nus.py).
+# the steps here leave them None, and the dataset gives them its own
+# ``bev_grid`` / ``img_scale``, which the experiment file, seeing both _base_
+# files, sets from the model's (see paver_vad-tiny_4xb4-cosine-20e_nus.py).
 # (Names end in '_' so that they never clash with the model _base_'s.)
 dataset_type = 'PaverNuScenesDataset'
 data_root = 'data/nuscenes/'
