@@ -61,24 +61,25 @@ import hashlib
 import json
 import os.path as osp
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Dict, List, Sequence, Tuple
 
 import cv2
 import numpy as np
 from pyquaternion import Quaternion
 
-from ..dataset_converters.vad_nuscenes_converter import NUSCENES_TABLES
 from ..structures.conventions import VAD_CAMERA_ORDER
 from .camera_render import IMG_H, IMG_W, render_camera
 from .can_bus_writer import STEER_RATIO, write_can_bus
 from .json_io import dump_json, prepare_out, quat_wxyz, to_list
 from .lidar_raycast import (BEAM_ELEVATIONS_DEG, LIDAR_MAX_RANGE, NUM_COLUMNS,
                             lidar_sweep)
+from .nuscenes_static_tables import (CAM_CALIB, LIDAR_CALIB, calib_pose,
+                                     sensor_calibration, shared_tables)
 from .scene_layout import (ACCEL, DEMO_LAYOUT, SPEED0, SPEED1, WHEELBASE,
                            SceneLayout, agent_state, box_set, build_world,
-                           ego_motion, ego_pose, generate_layout, make_pose,
-                           mapped_area, road_coords, scene_to_global)
+                           ego_motion, ego_pose, generate_layout, mapped_area,
+                           road_coords, scene_to_global)
 
 # The scene names of nuscenes-devkit's official v1.0-mini split
 # (nuscenes.utils.splits.mini_train / mini_val), in its order: the converter
@@ -94,61 +95,8 @@ T0_US, FRAME_DT_US, SCENE_GAP_US = 1704110400000000, 500000, 60000000
 MAX_FRAMES = 40  # the traffic is laid out for up to 20 s
 DEPTH_SUFFIX = '.depth.png'
 
-# Real nuScenes calibration (n015-2018-07-24-11-22-45+0800): translation (m,
-# ego frame), rotation (w, x, y, z), intrinsics (f, cx, cy) in px, trigger time
-# relative to the LiDAR (us).
-LIDAR_CALIB = ((0.943713, 0.0, 1.84023), (0.70779551, -0.00649224, 0.01064621,
-                                          -0.70630731))
-CAM_CALIB = {
-    'CAM_FRONT': ((1.700791, 0.015946, 1.510958), (-0.49980154, 0.50303162,
-                                                   -0.49977981, 0.49737084),
-                  (1266.4172, 816.267, 491.5071), -35491),
-    'CAM_FRONT_RIGHT': ((1.550848, -0.493405, 1.495748),
-                        (0.20603479, -0.20269405, 0.68245078, -0.67136109),
-                        (1260.8474, 807.9682, 495.3344), -27612),
-    'CAM_FRONT_LEFT': ((1.523878, 0.494631, 1.509328),
-                       (0.6757265, -0.67362665, 0.21214015,
-                        -0.21122827), (1272.5979, 826.6155, 479.7517), -43107),
-    'CAM_BACK': ((0.028326, 0.003451, 1.579103), (0.50378727, -0.4974025,
-                                                  -0.49418502, 0.50454961),
-                 (809.221, 829.2196, 481.7784), -10426),
-    'CAM_BACK_LEFT': ((1.035691, 0.484795, 1.59097), (-0.69241856, 0.70316194,
-                                                      0.11648343, -0.11203318),
-                      (1256.7415, 792.1126, 492.7757), -528),
-    'CAM_BACK_RIGHT': ((1.014878, -0.480568, 1.562395),
-                       (-0.1228098, 0.13240084, 0.70043058,
-                        -0.69049603), (1259.5137, 807.2529, 501.1958), -20058),
-}
 MAP_RES = 0.1  # m per map pixel (nuscenes-devkit's default map_resolution)
 ANNOTATION_RANGE = 60.0  # m from the ego within which an agent is annotated
-# nuScenes-lidarseg names and indices (VAD's converter reads 'index').
-CATEGORIES = ('noise', 'animal', 'human.pedestrian.adult',
-              'human.pedestrian.child', 'human.pedestrian.construction_worker',
-              'human.pedestrian.personal_mobility',
-              'human.pedestrian.police_officer', 'human.pedestrian.stroller',
-              'human.pedestrian.wheelchair', 'movable_object.barrier',
-              'movable_object.debris', 'movable_object.pushable_pullable',
-              'movable_object.trafficcone', 'static_object.bicycle_rack',
-              'vehicle.bicycle', 'vehicle.bus.bendy', 'vehicle.bus.rigid',
-              'vehicle.car', 'vehicle.construction',
-              'vehicle.emergency.ambulance', 'vehicle.emergency.police',
-              'vehicle.motorcycle', 'vehicle.trailer', 'vehicle.truck',
-              'flat.driveable_surface', 'flat.other', 'flat.sidewalk',
-              'flat.terrain', 'static.manmade', 'static.other',
-              'static.vegetation', 'vehicle.ego')
-ATTRIBUTES = ('vehicle.moving', 'vehicle.stopped', 'vehicle.parked',
-              'cycle.with_rider', 'cycle.without_rider',
-              'pedestrian.sitting_lying_down', 'pedestrian.standing',
-              'pedestrian.moving')
-VISIBILITY = (('1', 'v0-40'), ('2', 'v40-60'), ('3', 'v60-80'), ('4',
-                                                                 'v80-100'))
-
-
-def calib_pose(translation: Sequence[float],
-               rotation: Sequence[float]) -> np.ndarray:
-    """4x4 sensor-to-ego transform from a (translation, wxyz quaternion)
-    calibration."""
-    return make_pose(Quaternion(rotation).rotation_matrix, translation)
 
 
 # ------------------------------------------------------------------ writing
@@ -208,70 +156,17 @@ def _write_map(path: str, scene2global: np.ndarray,
                 np.where((d >= -4.25) & (d <= 5.25), 255, 0).astype(np.uint8))
 
 
-def _tables_common(tok) -> Dict[str, list]:
-    """Tables every scene shares: categories, attributes, visibility,
-    sensors and their calibration (one vehicle)."""
-    tb: Dict[str, list] = {name: [] for name in NUSCENES_TABLES}
-    tb['category'] = [
-        dict(
-            token=tok('category', n),
-            name=n,
-            description=f'{n} (nuScenes)',
-            index=i) for i, n in enumerate(CATEGORIES)
-    ]
-    tb['attribute'] = [
-        dict(token=tok('attribute', n), name=n, description=n)
-        for n in ATTRIBUTES
-    ]
-    tb['visibility'] = [
-        dict(
-            token=t,
-            level=lvl,
-            description=f'visibility of whole object is '
-            f'between {lvl[1:].replace("-", " and ")} %')
-        for t, lvl in VISIBILITY
-    ]
-    for channel, cs in sensor_calibration().items():
-        tb['sensor'].append(
-            dict(
-                token=tok('sensor', channel),
-                channel=channel,
-                modality='lidar' if channel == 'LIDAR_TOP' else 'camera'))
-        tb['calibrated_sensor'].append(
-            dict(
-                token=tok('calib', channel),
-                sensor_token=tok('sensor', channel),
-                **cs))
-    return tb
-
-
-def sensor_calibration() -> Dict[str, dict]:
-    """Per channel the calibrated_sensor fields (translation, rotation,
-    camera_intrinsic) of the demo's rig."""
-    calib = {
-        'LIDAR_TOP':
-        dict(
-            translation=list(LIDAR_CALIB[0]),
-            rotation=list(LIDAR_CALIB[1]),
-            camera_intrinsic=[])
-    }
-    for cam, (trans, quat, (f, cx, cy), _) in CAM_CALIB.items():
-        calib[cam] = dict(
-            translation=list(trans),
-            rotation=list(quat),
-            camera_intrinsic=[[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
-    return calib
-
-
 @dataclass
 class _Scene:
     """One scene being written: where, its geometry and the state its
     frames share.
 
-    ``visible`` / ``area`` (num_frames, num_agents) sum every camera's
-    visible and projected pixels of each agent; ``ann_rows`` holds per agent
-    its in-range annotations, frame by frame; ``prev_sd`` the last
-    sample_data token of every channel.
+    Set from the fields: ``world_seed``, ``agents``, ``statics`` (the world
+    of :func:`~.scene_layout.build_world`), ``g_s`` (scene-to-global, 4x4),
+    ``lidar2ego`` (4x4), ``rng`` (the LiDAR noise), ``visible`` / ``area``
+    (num_frames, num_agents) every camera's visible and projected pixels of
+    each agent, summed; ``ann_rows`` per agent its in-range annotations,
+    frame by frame; ``prev_sd`` the last sample_data token of every channel.
     """
 
     out: str
@@ -282,16 +177,20 @@ class _Scene:
     split: str
     num_frames: int
     layout: SceneLayout
-    world_seed: int
-    agents: list
-    statics: list
-    g_s: np.ndarray
-    lidar2ego: np.ndarray
-    rng: np.random.Generator
-    visible: np.ndarray
-    area: np.ndarray
-    ann_rows: Dict[int, List[dict]] = field(default_factory=dict)
-    prev_sd: Dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.world_seed = _scene_seed(self.seed, self.index)
+        world = build_world(self.world_seed, self.layout)
+        self.agents, self.statics = world['agents'], world['statics']
+        self.g_s = scene_to_global(self.layout)
+        self.lidar2ego = calib_pose(*LIDAR_CALIB)
+        self.rng = np.random.default_rng(self.seed +
+                                         1000 if self.index == 0 else (
+                                             self.seed, self.index, 1000))
+        self.visible = np.zeros((self.num_frames, len(self.agents)))
+        self.area = np.zeros((self.num_frames, len(self.agents)))
+        self.ann_rows = {i: [] for i in range(len(self.agents))}
+        self.prev_sd = {ch: '' for ch in sensor_calibration()}
 
     @property
     def logfile(self) -> str:
@@ -309,38 +208,6 @@ class _Scene:
     def shared_tok(self, *key) -> str:
         """A token every scene shares (categories, sensors, attributes)."""
         return _token('paver-demo', self.seed, *key)
-
-
-def _open_scene(out: str, tb: Dict[str,
-                                   list], seed: int, index: int, name: str,
-                split: str, num_frames: int, layout: SceneLayout) -> _Scene:
-    """The scene's world, laid out from its seed, and its empty state."""
-    world_seed = _scene_seed(seed, index)
-    world = build_world(world_seed, layout)
-    agents = world['agents']
-    rng = np.random.default_rng(seed + 1000 if index == 0 else (seed, index,
-                                                                1000))
-    return _Scene(
-        out=out,
-        tb=tb,
-        seed=seed,
-        index=index,
-        name=name,
-        split=split,
-        num_frames=num_frames,
-        layout=layout,
-        world_seed=world_seed,
-        agents=agents,
-        statics=world['statics'],
-        g_s=scene_to_global(layout),
-        lidar2ego=calib_pose(*LIDAR_CALIB),
-        rng=rng,
-        visible=np.zeros((num_frames, len(agents))),
-        area=np.zeros((num_frames, len(agents))),
-        ann_rows={i: []
-                  for i in range(len(agents))},
-        prev_sd={ch: ''
-                 for ch in sensor_calibration()})
 
 
 def _write_log_and_map(sc: _Scene) -> None:
@@ -627,7 +494,7 @@ def _write_scene(out: str, tb: Dict[str, list], seed: int, index: int,
     annotation's ``frame`` is its index in the scene; the caller makes it
     global).
     """
-    sc = _open_scene(out, tb, seed, index, name, split, num_frames, layout)
+    sc = _Scene(out, tb, seed, index, name, split, num_frames, layout)
     _write_log_and_map(sc)
     frames = [_write_frame(sc, k, verbose, start) for k in range(num_frames)]
     instances = [
@@ -735,7 +602,7 @@ def generate_demo_scene(out: str,
             for n, name in zip(train_frames, TRAIN_SCENE_NAMES)]
     plan += [(n, 'val', name) for n, name in zip(val_frames, VAL_SCENE_NAMES)]
     layouts = scene_layouts(seed, len(plan))
-    tb = _tables_common(lambda *key: _token('paver-demo', seed, *key))
+    tb = shared_tables(lambda *key: _token('paver-demo', seed, *key))
     scenes, frames, instances = [], [], []
     for index, ((num_frames, split, name),
                 layout) in enumerate(zip(plan, layouts)):
