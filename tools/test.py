@@ -14,8 +14,8 @@ from mmengine.registry import RUNNERS
 from mmengine.runner import Runner
 
 from projects.paver.engine.runner_setup import load_cfg
-from projects.paver.transfer.strict_load import (CheckpointMismatchError,
-                                                 check_checkpoint_fits)
+from projects.paver.transfer import (CheckpointMismatchError,
+                                     check_checkpoint_fits)
 
 
 def parse_args() -> argparse.Namespace:

@@ -9,8 +9,6 @@ UniAD-Tiny config and the normalisation row against the Bench2Drive VAD
 config.
 """
 import os.path as osp
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -23,7 +21,7 @@ from projects.paver.transfer.downstream_check import (check_downstream,
 from tests.test_models.test_detectors.test_paver_vad_state_dict import (
     fpn_keys, resnet50_keys)
 from tests.test_transfer._checkpoints import (encoder_state_dict,
-                                              paver_checkpoint)
+                                              paver_checkpoint, run_tool)
 from tests.test_transfer.test_export import ROOT
 
 UNIAD_RANGE = [-51.2, -51.2, -5.0, 51.2, 51.2, 3.0]
@@ -140,7 +138,7 @@ def test_target_keys_are_bench2drivezoos_own():
     assert dict(TARGETS['uniad-tiny-b2d'].expected_keys()) == uniad
     assert dict(TARGETS['vad-base-b2d'].expected_keys()) == vad
     for name in ('uniad-tiny-b2d', 'vad-base-b2d'):
-        assert TARGETS[name].key_map == ()  # VAD's names
+        assert TARGETS[name].revise_keys == ()  # VAD's names
         assert TARGETS[name].repo == 'Thinklab-SJTU/Bench2DriveZoo'
     assert TARGETS['uniad-tiny-b2d'].config == UNIAD_STAGE1
     assert TARGETS['vad-base-b2d'].config == VAD_B2D
@@ -491,14 +489,7 @@ def zoo(tmp_path_factory):
 
 
 def _cli(export, config):
-    return subprocess.run([
-        sys.executable,
-        osp.join(ROOT, 'tools', 'check_downstream.py'), export, config
-    ],
-                          capture_output=True,
-                          text=True,
-                          cwd=ROOT,
-                          timeout=300)
+    return run_tool('check_downstream', export, config)
 
 
 @pytest.mark.parametrize('config', [UNIAD_STAGE1, UNIAD_STAGE2])

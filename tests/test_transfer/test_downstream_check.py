@@ -2,20 +2,19 @@
 field layout (a ``_base_`` chain included): the matching pair passes, each
 changed row is named, unreadable configs get a clear error."""
 import os.path as osp
-import subprocess
-import sys
 
 import pytest
 import torch
 from mmengine.config import Config
 
 from projects.paver.transfer import export_encoder
+from projects.paver.transfer.contract import DownstreamConfigError
 from projects.paver.transfer.downstream_check import (check_downstream,
-                                                      format_downstream_check)
-from projects.paver.transfer.downstream_config import (DownstreamConfigError,
-                                                       load_mmcv1_config)
+                                                      format_downstream_check,
+                                                      load_mmcv1_config)
 from tests.test_transfer._checkpoints import (encoder_state_dict,
-                                              paver_checkpoint)
+                                              paver_checkpoint, run_fresh,
+                                              run_tool)
 from tests.test_transfer.test_export import ROOT
 
 RGB = dict(
@@ -145,14 +144,7 @@ def test_base_chain_is_resolved_like_mmcv(tmp_path):
 
 def test_matching_pair_exits_0(exports, tmp_path):
     config = write_config(tmp_path)
-    run = subprocess.run([
-        sys.executable,
-        osp.join(ROOT, 'tools', 'check_downstream.py'), exports['rgb'], config
-    ],
-                         capture_output=True,
-                         text=True,
-                         cwd=ROOT,
-                         timeout=300)
+    run = run_fresh('check_downstream', exports['rgb'], config)
     assert run.returncode == 0, run.stdout + run.stderr
     assert 'all 411 encoder tensors fit (vad-tiny)' in run.stdout
     assert 'the export fits this config' in run.stdout
@@ -191,14 +183,7 @@ def test_each_changed_row_is_named(export, kwargs, rows, exports, tmp_path):
 
 def test_cli_exit_1_names_the_row(exports, tmp_path):
     config = write_config(tmp_path)
-    run = subprocess.run([
-        sys.executable,
-        osp.join(ROOT, 'tools', 'check_downstream.py'), exports['bgr'], config
-    ],
-                         capture_output=True,
-                         text=True,
-                         cwd=ROOT,
-                         timeout=300)
+    run = run_tool('check_downstream', exports['bgr'], config)
     assert run.returncode == 1
     assert 'MISMATCH  : img_norm' in run.stdout
 
@@ -227,13 +212,5 @@ def test_unreadable_configs_get_a_clear_error(exports, tmp_path):
     missing_base.write_text("_base_ = ['./nope.py']\nmodel = dict()\n")
     with pytest.raises(FileNotFoundError, match='nope.py'):
         check_downstream(exports['rgb'], str(missing_base))
-    run = subprocess.run([
-        sys.executable,
-        osp.join(ROOT, 'tools', 'check_downstream.py'), exports['rgb'],
-        str(broken)
-    ],
-                         capture_output=True,
-                         text=True,
-                         cwd=ROOT,
-                         timeout=300)
+    run = run_tool('check_downstream', exports['rgb'], str(broken))
     assert run.returncode == 1 and 'not valid Python' in run.stderr

@@ -12,9 +12,9 @@ import torch
 from projects.paver.transfer import (ENCODER_LAYERS, EXPORT_FORMAT, TARGETS,
                                      TRANSFORMER, CheckpointWriteError,
                                      ExportError, expected_keys,
-                                     export_encoder, group_table, infer_spec,
-                                     is_transferable, spec_from_model_cfg,
-                                     target_of)
+                                     export_encoder, find_target, group_table,
+                                     infer_spec, is_transferable,
+                                     spec_from_model_cfg)
 from tests.test_transfer._checkpoints import (CONFIG_STEM, encoder_state_dict,
                                               paver_checkpoint)
 
@@ -265,6 +265,6 @@ def test_spec_equals_the_built_model_configs(name):
     shapes = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     encoder = {k: s for k, s in shapes.items() if is_transferable(k)}
     assert encoder == dict(expected_keys(spec))
-    assert target_of(infer_spec(encoder)) == f'vad-{name}'
+    assert find_target(infer_spec(encoder)) == f'vad-{name}'
     rest = {k.split('.')[0] for k in shapes if not is_transferable(k)}
     assert rest == {'paver_head'}

@@ -119,7 +119,7 @@ def test_genad_target_keys_are_genads_own(sources, tmp_path):
     written_out = genad_keys()
     assert len(written_out) == 411
     assert dict(TARGETS['genad'].expected_keys()) == written_out
-    assert TARGETS['genad'].key_map == ()  # GenAD's names are VAD's
+    assert TARGETS['genad'].revise_keys == ()  # GenAD's names are VAD's
     (srcs, sd) = sources
     out = str(tmp_path / 'genad_encoder.pth')
     meta = export_encoder(srcs['genad'], out, 'genad', quiet=True)

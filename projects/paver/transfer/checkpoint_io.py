@@ -1,18 +1,15 @@
-"""Reading and writing checkpoints: Runner checkpoints under torch >= 2.6,
-what a file is, and the atomic, re-read-verified write of an export.
+"""Reading checkpoints: Runner checkpoints under torch >= 2.6, any
+checkpoint's encoder in PAVER's names, what a file is, whether it fits a
+model; and the one atomic file write.
 
 mmengine 0.10.7 calls ``torch.load`` without ``weights_only`` (resume,
 ``load_from``, ``tools/test.py``, ``load_checkpoint``). Since torch 2.6 that
 means ``weights_only=True``, which refuses what mmengine itself pickles into
 every checkpoint: the message hub's ``HistoryBuffer`` (whose statistics are
-bound methods, pickled through ``getattr``) and numpy arrays and scalars. So
-out of the box a checkpoint of this very training can be neither resumed nor
-tested.
-
-Turning the safety off (``weights_only=False`` or
-``TORCH_FORCE_NO_WEIGHTS_ONLY_LOAD``) would let a checkpoint run any code.
-:func:`load_runner_checkpoint` instead unpickles with an explicit allowlist
-of exactly the globals mmengine writes, and resolves ``getattr`` only to a
+bound methods, pickled through ``getattr``) and numpy arrays and scalars.
+Turning the safety off would let a checkpoint run any code, so
+:func:`load_runner_checkpoint` unpickles with an explicit allowlist of
+exactly the globals mmengine writes, and resolves ``getattr`` only to a
 HistoryBuffer's own statistics methods. Anything else is refused with its
 name.
 
@@ -23,14 +20,17 @@ import hashlib
 import os
 import os.path as osp
 import pickle
-import tempfile
+import secrets
 import types
 from collections import OrderedDict
-from typing import Any, Mapping, Optional, Tuple
+from typing import IO, Any, Callable, Mapping, Optional, Tuple
 
 import torch
+from torch import nn
 
-from .key_schema import PAVER_HEAD_PREFIX, is_transferable, strip_module_prefix
+from .encoder_keys import (PAVER_HEAD_PREFIX, STRIP_DDP_PREFIX, compare,
+                           format_problems, has_problems, is_transferable,
+                           non_finite, revise_state_dict)
 
 #: ``meta['format']`` of a file written by :func:`.export.export_encoder`.
 EXPORT_FORMAT = 'paver-encoder-export'
@@ -53,10 +53,6 @@ ALLOWED_GLOBALS = frozenset({
     ('numpy._core.multiarray', 'scalar'),
     ('_codecs', 'encode'),  # how numpy pickles raw bytes under protocol 2
 })
-
-
-class CheckpointWriteError(ValueError):
-    """A written file does not read back as what was saved."""
 
 
 def _history_buffer_method(obj: Any, name: str) -> Any:
@@ -226,7 +222,7 @@ def read_checkpoint(path: str,
     if bad:
         raise ValueError(f'{path}: state_dict entries that are not tensors: '
                          f'{bad[:10]}')
-    return ckpt, strip_module_prefix(state_dict)
+    return ckpt, revise_state_dict(state_dict, STRIP_DDP_PREFIX)
 
 
 def is_export(ckpt: Mapping) -> bool:
@@ -280,77 +276,137 @@ def tensor_sha256(tensor: torch.Tensor) -> str:
     return h.hexdigest()
 
 
-def verify_file(path: str, obj: dict) -> int:
-    """Re-read ``path`` with ``weights_only=True`` and compare every tensor
-    (dtype, shape, values) and the meta.
+def read_encoder_state_dict(path: str,
+                            map_location: str = 'cpu') -> 'OrderedDict':
+    """The transferable encoder of any checkpoint, in PAVER's names.
+
+    Reads a PAVER Runner checkpoint (``module.`` prefixes removed, the
+    PAVER head left out), an export of ``tools/export_encoder.py`` (its
+    target's downstream names mapped back to PAVER's) or a downstream
+    model's own checkpoint in VAD's names (e.g. VAD fine-tuned from an
+    export: its decoders and task branches left out).
 
     Args:
-        path (str): The file just written.
-        obj (dict): What was saved: ``{'state_dict': ..., 'meta': ...}``.
+        path (str): Checkpoint file.
+        map_location (str): ``torch.load`` location. Defaults to 'cpu'.
 
     Returns:
-        int: Number of tensors compared.
+        OrderedDict[str, Tensor]: PAVER key -> tensor, in file order; empty
+        when the file holds no encoder key.
 
     Raises:
-        CheckpointWriteError: Unreadable, or a key, tensor or the meta
-            differs (named in the message).
+        FileNotFoundError: ``path`` does not exist.
+        ValueError: Not a readable torch checkpoint with a state dict.
     """
-    try:
-        back = torch.load(path, map_location='cpu', weights_only=True)
-    except Exception as e:  # noqa: BLE001 - report any unreadable file
-        raise CheckpointWriteError(
-            f'{path}: torch.load(weights_only=True) failed: {e}') from e
-    if set(back) != {'state_dict', 'meta'}:
-        raise CheckpointWriteError(
-            f'{path}: re-read top-level keys {sorted(back)}, '
-            "expected ['meta', 'state_dict']")
-    want, got = obj['state_dict'], back['state_dict']
-    if list(got) != list(want):
-        raise CheckpointWriteError(
-            f'{path}: re-read keys differ: missing '
-            f'{sorted(set(want) - set(got))[:10]}, extra '
-            f'{sorted(set(got) - set(want))[:10]}')
-    for k, t in want.items():
-        r = got[k]
-        if r.dtype != t.dtype or r.shape != t.shape or not torch.equal(r, t):
-            raise CheckpointWriteError(
-                f'{path}: re-read tensor {k} differs ({r.dtype} '
-                f'{list(r.shape)} vs {t.dtype} {list(t.shape)})')
-    if back['meta'] != obj['meta']:
-        raise CheckpointWriteError(f'{path}: re-read meta differs')
-    return len(want)
+    from .targets import TARGETS
+    ckpt, state_dict = read_checkpoint(path, map_location=map_location)
+    if is_export(ckpt) and ckpt['meta'].get('target') in TARGETS:
+        names = TARGETS[ckpt['meta']['target']].paver_names()
+        state_dict = OrderedDict(
+            (names.get(k, k), v) for k, v in state_dict.items())
+    return OrderedDict(
+        (k, v) for k, v in state_dict.items() if is_transferable(k))
 
 
-def write_atomic(obj: dict, out: str) -> int:
-    """Save to a temporary file next to ``out``, verify it, then rename.
+class CheckpointMismatchError(RuntimeError):
+    """A checkpoint that does not fit the model it is evaluated with."""
 
-    An interrupted or refused write (error, Ctrl-C) leaves ``out`` as it
-    was and no temporary file behind.
+
+_KIND_HINT = {
+    'export':
+    ' It is an encoder export (tools/export_encoder.py), which '
+    'has no PAVER head: evaluate the pretraining checkpoint it was '
+    'exported from.',
+    'encoder':
+    ' It holds an encoder without a PAVER head.',
+    'none':
+    ' It holds no PAVER encoder at all.',
+}
+
+
+def check_checkpoint_fits(model: nn.Module,
+                          checkpoint: str,
+                          config: str = '') -> Mapping[str, int]:
+    """Raise unless ``checkpoint`` holds exactly ``model``'s tensors.
+
+    mmengine's Runner loads ``load_from`` non-strictly: a checkpoint of
+    another model size loads with a size-mismatch warning per tensor, and
+    an encoder-only export with a random PAVER head; both then "evaluate".
+    Evaluation checks the checkpoint key by key and shape by shape first.
 
     Args:
-        obj (dict): ``{'state_dict': dict[str, Tensor], 'meta': dict}``.
-        out (str): Destination file.
+        model (nn.Module): The built model (a DDP wrapper is unwrapped).
+        checkpoint (str): Checkpoint file.
+        config (str): Config path, for the message.
 
     Returns:
-        int: Number of tensors verified (see :func:`verify_file`).
+        dict: ``num_tensors`` checked.
+
+    Raises:
+        CheckpointMismatchError: naming the checkpoint, the config, its kind
+            (an encoder export says so) and the missing, unexpected and
+            shape-mismatched keys, or tensors holding NaN / inf.
     """
-    out_dir = osp.dirname(osp.abspath(out))
-    os.makedirs(out_dir, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f'.{osp.basename(out)}.', suffix='.tmp', dir=out_dir)
+    model = getattr(model, 'module', model)
+    ckpt, state_dict = read_checkpoint(checkpoint)
+    own = model.state_dict()
+    problems = compare({k: tuple(v.shape)
+                        for k, v in state_dict.items()},
+                       {k: tuple(v.shape)
+                        for k, v in own.items()})
+    problems['non_finite'] = non_finite(state_dict)
+    if not has_problems(problems):
+        return dict(num_tensors=len(own))
+    kind = checkpoint_kind(ckpt, state_dict)
+    where = f' with {config}' if config else ''
+    raise CheckpointMismatchError(
+        f'{checkpoint} does not fit the model{where} ({kind} checkpoint, '
+        f'{len(state_dict)} tensors; the model has {len(own)}).'
+        f'{_KIND_HINT.get(kind, "")}\n' +
+        format_problems(problems, found='checkpoint', expected='model'))
+
+
+def atomic_write(path: str,
+                 write: Callable[[IO[bytes]], None],
+                 verify: Optional[Callable[[str], Any]] = None) -> Any:
+    """Write a file whole or not at all.
+
+    ``write`` fills a new temporary file in the same folder, which is then
+    flushed to disk, optionally checked by ``verify`` and renamed over
+    ``path``: a reader sees the old file or the new one, never half of one,
+    and an error or interrupt (Ctrl-C, a killed save) leaves ``path`` as it
+    was and no temporary file behind. The file gets the mode a plain
+    ``open(path, 'wb')`` gives a new file: 0o666 less the umask.
+
+    Args:
+        path (str): Destination file; its folder is created.
+        write (Callable[[IO[bytes]], None]): Writes the content.
+        verify (Callable[[str], Any], optional): Called with the temporary
+            file's path before the rename; raising refuses the write.
+
+    Returns:
+        The result of ``verify`` (None without one).
+    """
+    folder = osp.dirname(osp.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    while True:
+        tmp = osp.join(folder,
+                       f'.{osp.basename(path)}.{secrets.token_hex(4)}.tmp')
+        try:
+            # As open(path, 'wb'): mode 0o666, the umask applied by the OS.
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+            break
+        except FileExistsError:
+            continue
     try:
         with os.fdopen(fd, 'wb') as f:
-            torch.save(obj, f)
+            write(f)
             f.flush()
             os.fsync(f.fileno())
-        verified = verify_file(tmp, obj)
-        # mkstemp creates 0600; give the export the usual umask mode.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, out)
+        result = verify(tmp) if verify is not None else None
+        os.replace(tmp, path)
     except BaseException:
         if osp.exists(tmp):
             os.remove(tmp)
         raise
-    return verified
+    return result

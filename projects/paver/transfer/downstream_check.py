@@ -1,28 +1,132 @@
 """Does an encoder export fit a downstream config? For
-``tools/check_downstream.py``.
+``tools/check_downstream.py``: reading the downstream's own mmcv-1.x config,
+the check and its report.
 
-Every contract row of the export (``meta['contract']``, the pretraining
-config's numbers) is compared with the same row read from the downstream
-model's own config file (:mod:`.downstream_config`); the rows that do not
-change the transferred numbers (:data:`.downstream_config.SOFT_NAMES`)
-only warn. The export's keys and shapes are then checked against the
-encoder that config implies.
+hustvl/VAD, wzzheng/GenAD and Bench2DriveZoo configure their models with
+mmcv 1.x Python config files: ``_base_`` files (paths relative to the
+file) merged dict by dict under the file's own values (``_delete_=True``
+replaces instead), then the file's variables. :func:`load_mmcv1_config`
+does exactly that with the standard library, without mmcv 1.x or the
+downstream's plugin code. Every contract row of the export
+(``meta['contract']``, the pretraining config's numbers) is then compared
+with the same row of that config
+(:func:`.contract.contract_from_mmcv1_config`); the rows that do not
+change the transferred numbers (:data:`.contract.SOFT_NAMES`) only warn.
+The export's keys and shapes are checked against the encoder that config
+implies.
 """
+import copy
+import os.path as osp
+import re
+import types
 from collections import OrderedDict
-from typing import Dict, Mapping
+from typing import Any, Dict, List, Mapping, Optional
 
 import torch
 
-from .comparison import compare, has_problems
-from .contract import CONTRACT_NAMES, compare_contracts
-from .downstream_config import (SOFT_NAMES, contract_from_mmcv1_config,
-                                load_mmcv1_config, soft_rows)
-from .downstream_targets import TARGETS
-from .encoder_spec import expected_keys, spec_from_model_cfg
-from .report import format_problems, format_rows
+from .contract import (CONTRACT_NAMES, SOFT_NAMES, DownstreamConfigError,
+                       compare_contracts, contract_from_mmcv1_config,
+                       soft_rows, spec_from_model_cfg)
+from .encoder_keys import (compare, expected_keys, format_problems,
+                           format_table, has_problems)
+from .targets import TARGETS, find_target
 
 #: Verdicts, in the table.
 OK, MISMATCH, UNKNOWN, WARNING = 'ok', 'MISMATCH', 'UNKNOWN', 'warning'
+
+_BASE_VAR = re.compile(r'\{\{\s*_base_\.([\w\.]+)\s*\}\}')
+
+
+def _merge(base: Mapping, child: Mapping) -> dict:
+    """mmcv 1.x's merge: child values win, dicts merge key by key unless
+    the child's dict says ``_delete_=True``."""
+    out = copy.deepcopy(dict(base))
+    for k, v in child.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            v = dict(v)
+            if v.pop('_delete_', False):
+                out[k] = copy.deepcopy(v)
+            else:
+                out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _lookup(cfg: Mapping, dotted: str, path: str) -> Any:
+    cur: Any = cfg
+    for part in dotted.split('.'):
+        if not isinstance(cur, Mapping) or part not in cur:
+            raise DownstreamConfigError(
+                f'{path}: {{{{_base_.{dotted}}}}} is not in its _base_ files')
+        cur = cur[part]
+    return cur
+
+
+def load_mmcv1_config(path: str, _seen: Optional[List[str]] = None) -> dict:
+    """The variables of an mmcv 1.x config file, ``_base_`` files merged.
+
+    Args:
+        path (str): Config file.
+
+    Returns:
+        dict: Variable name -> value (``_base_`` removed).
+
+    Raises:
+        FileNotFoundError: ``path`` or one of its ``_base_`` files.
+        DownstreamConfigError: Not valid Python, failed to run, or a
+            ``_base_`` cycle; the file and line are named.
+    """
+    path = osp.abspath(path)
+    seen = list(_seen or [])
+    if path in seen:
+        raise DownstreamConfigError(
+            f'{path}: _base_ cycle: {" -> ".join(seen + [path])}')
+    if not osp.isfile(path):
+        raise FileNotFoundError(f'config not found: {path}')
+    with open(path, encoding='utf-8') as f:
+        text = f.read()
+    try:
+        code = compile(text, path, 'exec')
+    except SyntaxError as e:
+        raise DownstreamConfigError(
+            f'{path}: not valid Python (line {e.lineno}: {e.msg})') from e
+    # Read _base_ first: {{_base_.x}} placeholders refer to its values.
+    namespace: Dict[str, Any] = {'__file__': path}
+    bases: dict = {}
+    if '_base_' in text:
+        probe: Dict[str, Any] = {}
+        try:
+            exec(compile(_BASE_VAR.sub('None', text), path, 'exec'), probe)
+        except Exception as e:  # noqa: BLE001 - any error of the file
+            raise DownstreamConfigError(
+                f'{path}: running the config failed ({type(e).__name__}: '
+                f'{e})') from e
+        base_files = probe.get('_base_') or []
+        if isinstance(base_files, str):
+            base_files = [base_files]
+        for base in base_files:
+            bases = _merge(
+                bases,
+                load_mmcv1_config(
+                    osp.join(osp.dirname(path), base), seen + [path]))
+        if _BASE_VAR.search(text):
+            text = _BASE_VAR.sub(
+                lambda m: repr(_lookup(bases, m.group(1), path)), text)
+            code = compile(text, path, 'exec')
+    try:
+        exec(code, namespace)
+    except Exception as e:  # noqa: BLE001 - any error of the file
+        raise DownstreamConfigError(
+            f'{path}: running the config failed ({type(e).__name__}: {e})'
+        ) from e
+    own = {
+        k: v
+        for k, v in namespace.items()
+        if not k.startswith('__') and k != '_base_'
+        and not isinstance(v, (types.ModuleType, types.FunctionType, type))
+    }
+    return _merge(bases, own)
 
 
 def check_downstream(export: str, config: str) -> Dict[str, object]:
@@ -35,7 +139,7 @@ def check_downstream(export: str, config: str) -> Dict[str, object]:
     Returns:
         dict: ``rows`` [(field, pretrained, downstream, verdict)],
         ``mismatched`` / ``unknown`` / ``warnings`` (field names),
-        ``keys`` (:func:`.comparison.compare` of the export's tensors
+        ``keys`` (:func:`.encoder_keys.compare` of the export's tensors
         against the config's encoder), ``target`` (the name of the target
         with that encoder, or None) and ``ok`` (bool: exit code 0).
 
@@ -76,9 +180,7 @@ def check_downstream(export: str, config: str) -> Dict[str, object]:
         rows.append((name, a, b, verdict))
     spec = spec_from_model_cfg(cfg['model'])
     # The target of this very config file if it is one, else by encoder.
-    same = [n for n, t in TARGETS.items() if t.spec == spec]
-    target = next((n for n in same if config.endswith(TARGETS[n].config)),
-                  same[0] if same else None)
+    target = find_target(spec, config=config)
     expected = (
         TARGETS[target].expected_keys()
         if target is not None else expected_keys(spec))
@@ -100,8 +202,8 @@ def format_downstream_check(export: str, config: str, result: Mapping) -> str:
     """The printed report: one table, then what to do."""
     lines = [
         f'export    : {export}', f'downstream: {config}',
-        format_rows(('field', 'pretrained', 'downstream', 'verdict'),
-                    result['rows'])
+        format_table(('field', 'pretrained', 'downstream', 'verdict'),
+                     result['rows'])
     ]
     keys = result['keys']
     n = len(keys['matched'])

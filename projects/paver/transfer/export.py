@@ -1,49 +1,56 @@
 """Export the transferable BEV encoder of a PAVER checkpoint for a
-downstream model (docs/method.md, section 7).
+downstream model (docs/method.md, section 7), and the export's report.
 
-Keeps exactly the encoder keys of the target (image backbone with its BN
-statistics, FPN, BEV queries, positional encoding, level and camera
-embeddings, CAN-bus MLP, encoder layers) under the downstream's names and
-writes a plain ``{'state_dict': {name: tensor}, 'meta': {built-in
+Keeps exactly the encoder keys of the target under the downstream's names
+and writes a plain ``{'state_dict': {name: tensor}, 'meta': {built-in
 values}}`` that ``torch.load(..., weights_only=True)`` and VAD's mmcv 1.x
-``load_from`` read.
-
-VAD loads ``load_from`` non-strictly and skips a tensor whose shape differs
-with only a warning, so the export refuses (offending keys and shapes
-listed) when a key is missing or unexpected, a shape differs from the
-target, or a tensor holds NaN/inf. The file is written to a temporary name,
-re-read and compared tensor by tensor, then renamed: an interrupted export
-leaves no partial output.
+``load_from`` read. VAD loads ``load_from`` non-strictly and skips a tensor
+whose shape differs with only a warning, so the export refuses (offending
+keys and shapes listed) a missing or unexpected key, a shape that differs
+from the target, or a NaN/inf tensor. The file is written atomically,
+re-read and compared tensor by tensor before it replaces ``out``.
 
 The meta records what must agree downstream (``contract``, read from the
-pretraining config the checkpoint stores; see :mod:`.contract`), the rows
-that differ from the target's downstream config (``contract_check``, shown
-as a warning: the config a user fine-tunes with may differ from the
-repository's) and the sha256 of every tensor (``tensor_sha256``).
+pretraining config the checkpoint stores), the rows that differ from the
+target's downstream config (``contract_check``, a warning: the config a
+user fine-tunes with may differ from the repository's) and the sha256 of
+every tensor (``tensor_sha256``).
 """
 import datetime
 import os.path as osp
 import re
 from collections import OrderedDict
-from typing import Dict, Mapping, Optional
+from typing import Dict, List, Mapping, Optional, Tuple
 
 import torch
 
-from .checkpoint_io import (EXPORT_FORMAT, EXPORT_FORMAT_VERSION,
+from ..structures.conventions import VAD_CAMERA_ORDER
+from .checkpoint_io import (EXPORT_FORMAT, EXPORT_FORMAT_VERSION, atomic_write,
                             checkpoint_kind, read_checkpoint, sha256_of,
-                            tensor_sha256, write_atomic)
-from .comparison import compare, group_table, has_problems, non_finite
+                            tensor_sha256)
 from .contract import (compare_contracts, contract_from_paver_config,
-                       contract_table)
-from .downstream_config import soft_rows
-from .downstream_targets import TARGETS, closest_target
-from .encoder_spec import EncoderSpec, expected_keys, infer_spec
-from .key_schema import CAMERA_ORDER, TRANSFORMER, is_transferable, module_of
-from .report import format_export_report, format_problems
+                       contract_table, soft_rows)
+from .encoder_keys import (TRANSFORMER, EncoderSpec, compare, expected_keys,
+                           format_problems, format_table, group_table,
+                           has_problems, infer_spec, is_transferable,
+                           module_of, non_finite, revise_keys)
+from .targets import TARGETS, DownstreamTarget, find_target
+
+#: What ``checkpoint_kind`` means, in the export report.
+KIND_TEXT = {
+    'paver': 'full PAVER pretraining checkpoint',
+    'export': 'PAVER encoder export',
+    'encoder': 'checkpoint with encoder keys but no PAVER head',
+    'none': 'no transferable encoder key',
+}
 
 
 class ExportError(ValueError):
     """An export refused; the message lists the offending keys/shapes."""
+
+
+class CheckpointWriteError(ValueError):
+    """A written file does not read back as what was saved."""
 
 
 def _plain(value):
@@ -116,12 +123,6 @@ def _plain_value(value):
     return value
 
 
-def _num_mismatched(contract: Mapping, target: str) -> int:
-    """Contract rows of ``contract`` that differ from ``target``'s."""
-    return len(
-        compare_contracts(contract, TARGETS[target].contract())['mismatched'])
-
-
 def _dropped_summary(state_dict: Mapping[str, torch.Tensor]) -> Dict[str, int]:
     """Tensors left out, per module: ``paver_head``, and for VAD-like
     checkpoints ``pts_bbox_head.<child>`` / ``...transformer.<child>``."""
@@ -133,29 +134,20 @@ def _dropped_summary(state_dict: Mapping[str, torch.Tensor]) -> Dict[str, int]:
     return counts
 
 
-def build_export(src: str, target: Optional[str] = None) -> dict:
-    """Select, check and package the encoder of ``src`` (nothing written).
-
-    Args:
-        src (str): PAVER checkpoint (mmengine Runner layout, with or without
-            ``module.`` prefixes) or an earlier export.
-        target (str, optional): A name of :data:`TARGETS`; inferred from
-            the tensor shapes when None, and checked when given.
+def _checked_encoder(src: str, target: Optional[str]) -> Tuple:
+    """Read ``src`` and check its encoder against ``target`` (the one its
+    shapes imply when None).
 
     Returns:
-        dict: ``state_dict`` (dict[str, Tensor], downstream names),
-        ``meta`` (built-in values only), ``kind`` (of ``src``), ``dropped``
-        (module -> tensors left out) and ``dropped_top`` (top-level entries
-        of ``src`` not copied).
+        tuple: The loaded file, its state dict, its kind, the target's
+        spec and fresh contiguous copies of the encoder tensors (the
+        source may be memory-mapped: read once, checked in memory, and no
+        view into a larger storage gets pickled).
 
     Raises:
-        ExportError: Unknown target, target mismatch, missing/unexpected
-            keys, shape mismatches or NaN/inf tensors (all listed).
+        ExportError: No encoder, no target to infer, or a key, shape or
+            NaN/inf problem (all listed).
     """
-    target_given = target
-    if target is not None and target not in TARGETS:
-        raise ExportError(f'--target {target!r}: expected one of '
-                          f'{sorted(TARGETS)}')
     ckpt, state_dict = read_checkpoint(src)
     kind = checkpoint_kind(ckpt, state_dict)
     if kind == 'none':
@@ -166,7 +158,7 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
     shapes = OrderedDict((k, tuple(v.shape)) for k, v in state_dict.items()
                          if is_transferable(k))
     inferred_spec = infer_spec(shapes)
-    inferred = closest_target(inferred_spec)
+    inferred = find_target(inferred_spec, nearest=True)
     found = (
         inferred_spec.summary()
         if inferred_spec is not None else 'unknown size')
@@ -176,12 +168,8 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
                 f'{src}: cannot infer the target from the checkpoint '
                 f'({found}); pass --target one of {sorted(TARGETS)}')
         target = inferred
-    downstream = TARGETS[target]
-    spec = downstream.spec
-    expected = expected_keys(spec)
-    problems = compare(shapes, expected)
-    # Fresh contiguous copies (the source may be memory-mapped): read once,
-    # checked in memory, and no view into a larger storage gets pickled.
+    spec = TARGETS[target].spec
+    problems = compare(shapes, expected_keys(spec))
     copies = {
         k: state_dict[k].detach().cpu().clone().contiguous()
         for k, _ in problems['matched']
@@ -198,25 +186,23 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
                           f'({spec.summary()}; checkpoint: {found})')
         raise ExportError('\n'.join(header + [format_problems(problems)]) +
                           '\nnothing written')
+    return ckpt, state_dict, kind, spec, copies
 
-    src_meta = ckpt.get('meta') if isinstance(ckpt.get('meta'), dict) else {}
-    src_cfg = _source_config(src_meta)
-    contract = _pretraining_contract(src_meta, src_cfg, spec)
-    if target_given is None:
-        # Targets sharing this encoder (VAD-Base on nuScenes and on
-        # Bench2Drive) differ in their inputs: take the one whose contract
-        # the pretraining meets best (the first of them on a tie).
-        target = min((n for n, t in TARGETS.items() if t.spec == spec),
-                     key=lambda n: _num_mismatched(contract, n))
-        downstream = TARGETS[target]
+
+def _export_meta(src: str, kind: str, src_meta: Mapping,
+                 src_cfg: Optional[Mapping], downstream: DownstreamTarget,
+                 contract: Mapping, out_sd: Mapping[str, torch.Tensor],
+                 table: Mapping) -> dict:
+    """The export's meta, built-in values only."""
+    spec = downstream.spec
     check = compare_contracts(contract, downstream.contract())
-    # A plain dict: nothing but str keys and tensors, downstream names.
-    out_sd = {downstream.downstream_key(k): copies[k] for k in expected}
-    table = group_table((k, copies[k].shape) for k in expected)
-    meta = dict(
+    soft = src_meta.get('contract_soft')
+    if not isinstance(soft, Mapping):
+        soft = soft_rows((src_cfg or {}).get('model') or {})
+    return dict(
         format=EXPORT_FORMAT,
         format_version=EXPORT_FORMAT_VERSION,
-        target=target,
+        target=downstream.name,
         source_checkpoint=osp.abspath(src),
         source_sha256=sha256_of(src),
         source_kind=kind,
@@ -230,12 +216,10 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
         backbone_out_indices=list(spec.backbone_out_indices),
         embed_dims=spec.embed_dims,
         # The pretraining's (its dataset's) order, else VAD's.
-        camera_order=list(contract.get('camera_order') or CAMERA_ORDER),
+        camera_order=list(contract.get('camera_order') or VAD_CAMERA_ORDER),
         image_normalisation=_image_normalisation(src_meta, src_cfg),
         contract=contract,
-        contract_soft=_plain_value(src_meta['contract_soft'] if isinstance(
-            src_meta.get('contract_soft'), Mapping) else soft_rows((
-                src_cfg or {}).get('model') or {})),
+        contract_soft=_plain_value(soft),
         contract_check=dict(
             downstream=f'{downstream.repo} {downstream.config}',
             mismatched=check['mismatched'],
@@ -253,12 +237,108 @@ def build_export(src: str, target: Optional[str] = None) -> dict:
         torch_version=str(torch.__version__),  # TorchVersion isn't built-in
         exporter='tools/export_encoder.py',
     )
+
+
+def build_export(src: str, target: Optional[str] = None) -> dict:
+    """Select, check and package the encoder of ``src`` (nothing written).
+
+    Args:
+        src (str): PAVER checkpoint (mmengine Runner layout, with or without
+            ``module.`` prefixes) or an earlier export.
+        target (str, optional): A name of :data:`.targets.TARGETS`;
+            inferred from the tensor shapes (and, among targets sharing an
+            encoder, the pretraining contract) when None, checked when
+            given.
+
+    Returns:
+        dict: ``state_dict`` (dict[str, Tensor], downstream names),
+        ``meta`` (built-in values only), ``kind`` (of ``src``), ``dropped``
+        (module -> tensors left out) and ``dropped_top`` (top-level entries
+        of ``src`` not copied).
+
+    Raises:
+        ExportError: Unknown target, target mismatch, missing/unexpected
+            keys, shape mismatches or NaN/inf tensors (all listed).
+    """
+    if target is not None and target not in TARGETS:
+        raise ExportError(f'--target {target!r}: expected one of '
+                          f'{sorted(TARGETS)}')
+    ckpt, state_dict, kind, spec, copies = _checked_encoder(src, target)
+    src_meta = ckpt.get('meta') if isinstance(ckpt.get('meta'), dict) else {}
+    src_cfg = _source_config(src_meta)
+    contract = _pretraining_contract(src_meta, src_cfg, spec)
+    downstream = TARGETS[target or find_target(spec, contract=contract)]
+    expected = list(expected_keys(spec))
+    # A plain dict: nothing but str keys and tensors, downstream names.
+    out_sd = {
+        name: copies[k]
+        for name, k in zip(
+            revise_keys(expected, downstream.revise_keys), expected)
+    }
+    table = group_table((k, copies[k].shape) for k in expected)
     return dict(
         state_dict=out_sd,
-        meta=meta,
+        meta=_export_meta(src, kind, src_meta, src_cfg, downstream, contract,
+                          out_sd, table),
         kind=kind,
         dropped=_dropped_summary(state_dict),
         dropped_top=[k for k in ckpt if k not in ('state_dict', 'meta')])
+
+
+def verify_file(path: str, obj: dict) -> int:
+    """Re-read ``path`` with ``weights_only=True`` and compare every tensor
+    (dtype, shape, values) and the meta.
+
+    Args:
+        path (str): The file just written.
+        obj (dict): What was saved: ``{'state_dict': ..., 'meta': ...}``.
+
+    Returns:
+        int: Number of tensors compared.
+
+    Raises:
+        CheckpointWriteError: Unreadable, or a key, tensor or the meta
+            differs (named in the message).
+    """
+    try:
+        back = torch.load(path, map_location='cpu', weights_only=True)
+    except Exception as e:  # noqa: BLE001 - report any unreadable file
+        raise CheckpointWriteError(
+            f'{path}: torch.load(weights_only=True) failed: {e}') from e
+    if set(back) != {'state_dict', 'meta'}:
+        raise CheckpointWriteError(
+            f'{path}: re-read top-level keys {sorted(back)}, '
+            "expected ['meta', 'state_dict']")
+    want, got = obj['state_dict'], back['state_dict']
+    if list(got) != list(want):
+        raise CheckpointWriteError(
+            f'{path}: re-read keys differ: missing '
+            f'{sorted(set(want) - set(got))[:10]}, extra '
+            f'{sorted(set(got) - set(want))[:10]}')
+    for k, t in want.items():
+        r = got[k]
+        if r.dtype != t.dtype or r.shape != t.shape or not torch.equal(r, t):
+            raise CheckpointWriteError(
+                f'{path}: re-read tensor {k} differs ({r.dtype} '
+                f'{list(r.shape)} vs {t.dtype} {list(t.shape)})')
+    if back['meta'] != obj['meta']:
+        raise CheckpointWriteError(f'{path}: re-read meta differs')
+    return len(want)
+
+
+def write_export(obj: dict, out: str) -> int:
+    """Write ``obj`` to ``out`` atomically, re-read and verified first (see
+    :func:`.checkpoint_io.atomic_write`).
+
+    Args:
+        obj (dict): ``{'state_dict': dict[str, Tensor], 'meta': dict}``.
+        out (str): Destination file.
+
+    Returns:
+        int: Number of tensors verified (see :func:`verify_file`).
+    """
+    return atomic_write(out, lambda f: torch.save(obj, f),
+                        lambda tmp: verify_file(tmp, obj))
 
 
 def assert_builtin(value, where: str = 'meta') -> None:
@@ -309,7 +389,70 @@ def export_encoder(src: str,
     result = build_export(src, target)
     assert_builtin(result['meta'])
     obj = dict(state_dict=result['state_dict'], meta=result['meta'])
-    verified = write_atomic(obj, out)
+    verified = write_export(obj, out)
     if not quiet:
         print(format_export_report(result, out, verified))
     return result['meta']
+
+
+def format_contract_check(meta: Mapping) -> List[str]:
+    """Lines naming the contract rows of an export that differ from (or
+    cannot be checked against) its target's downstream config."""
+    check = meta.get('contract_check') or {}
+    if not check or meta.get('target') not in TARGETS:
+        return []
+    want = TARGETS[meta['target']].contract()
+    have = meta.get('contract') or {}
+    lines = []
+    if check.get('mismatched'):
+        lines.append(f'  WARNING : {len(check["mismatched"])} contract '
+                     f'row(s) differ from {check["downstream"]}; the '
+                     'downstream config must match the pretraining '
+                     '(tools/check_downstream.py checks the one you use):')
+        lines += [
+            f'    {name}: pretrained {have.get(name)}, downstream '
+            f'{want.get(name)}' for name in check['mismatched']
+        ]
+    if check.get('unknown'):
+        lines.append('  unknown : no pretraining config in the checkpoint '
+                     'for ' + ', '.join(check['unknown']))
+    return lines
+
+
+def format_export_report(result: Mapping, out: str, verified: int) -> str:
+    """The text printed after a successful export.
+
+    Args:
+        result (Mapping): From :func:`build_export`.
+        out (str): The file written.
+        verified (int): Tensors re-read and found identical.
+    """
+    meta = result['meta']
+    spec = TARGETS[meta['target']].spec
+    when = ', '.join(f'{k} {meta[k]}' for k in ('epoch', 'iter')
+                     if meta[k] is not None) or 'epoch/iter unknown'
+    dropped = ', '.join(f'{k} ({n})' for k, n in result['dropped'].items())
+    not_copied = (f'; not copied: {", ".join(result["dropped_top"])}'
+                  if result['dropped_top'] else '')
+    lines = [
+        'PAVER encoder export',
+        f'  source  : {meta["source_checkpoint"]}',
+        f'  sha256  : {meta["source_sha256"]}',
+        f'  kind    : {KIND_TEXT[result["kind"]]}; {when}',
+        f'  config  : {meta["config_name"] or "unknown"}',
+        f'  target  : {meta["target"]} ({spec.summary()})',
+        f'  dropped : {dropped or "nothing"}{not_copied}',
+        f'  norm    : {meta["image_normalisation"] or "unknown"}',
+    ]
+    lines += format_contract_check(meta)
+    lines += [
+        '',
+        format_table(('group', 'tensors', 'parameters'),
+                     [(g, v['tensors'], v['parameters'])
+                      for g, v in meta['groups'].items()],
+                     total=True),
+        '',
+        f'wrote {out} ({osp.getsize(out) / 2**20:.1f} MiB); re-read with '
+        f'weights_only=True, {verified} tensors identical',
+    ]
+    return '\n'.join(lines)

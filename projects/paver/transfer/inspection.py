@@ -1,12 +1,31 @@
-"""What a checkpoint file is, for ``tools/inspect_checkpoint.py``."""
+"""What a checkpoint file is, and the report of
+``tools/inspect_checkpoint.py``."""
+import os.path as osp
 from collections import OrderedDict
-from typing import Dict
+from typing import Dict, Mapping
 
 from .checkpoint_io import checkpoint_kind, read_checkpoint
-from .comparison import compare, non_finite
-from .downstream_targets import TARGETS, closest_target
-from .encoder_spec import expected_keys, infer_spec
-from .key_schema import GROUP_NAMES, group_of, is_transferable, module_of
+from .encoder_keys import (GROUP_NAMES, PROBLEM_KINDS, compare, expected_keys,
+                           format_problems, format_table, group_of,
+                           has_problems, infer_spec, is_transferable,
+                           module_of, non_finite)
+from .export import format_contract_check
+from .targets import TARGETS, find_target
+
+#: What ``checkpoint_kind`` means, in the inspect report.
+KIND_TEXT = {
+    'paver': 'full PAVER pretraining checkpoint (encoder + PAVER head)',
+    'export': 'PAVER encoder export (tools/export_encoder.py)',
+    'encoder': 'encoder keys without a PAVER head (e.g. a VAD checkpoint)',
+    'none': 'neither: no transferable encoder key',
+}
+
+# (meta key, label) in the inspect report's order.
+_META_LABELS = (('format', 'format'), ('target', 'exported'),
+                ('config_name', 'config'), ('experiment_name', 'experiment'),
+                ('epoch', 'epoch'), ('iter', 'iter'),
+                ('source_checkpoint', 'source'), ('source_sha256', 'sha256'),
+                ('date', 'date'), ('time', 'saved at'))
 
 # Plain meta fields the report shows.
 _META_KEYS = ('format', 'target', 'epoch', 'iter', 'config_name',
@@ -34,7 +53,7 @@ def inspect_checkpoint(path: str) -> Dict[str, object]:
         ``top_level`` (entries of the file), ``table`` (row -> (tensors,
         parameters)), ``spec`` (EncoderSpec | None, read from the shapes),
         ``target`` (the closest target's name | None), ``problems``
-        (:func:`.comparison.compare` against that target plus
+        (:func:`.encoder_keys.compare` against that target plus
         ``non_finite``; None without a target), ``non_finite``, ``meta``
         (selected plain fields) and ``num_tensors``.
 
@@ -53,14 +72,11 @@ def inspect_checkpoint(path: str) -> Dict[str, object]:
     shapes = OrderedDict((k, tuple(v.shape)) for k, v in state_dict.items()
                          if is_transferable(k))
     spec = infer_spec(shapes) if shapes else None
-    target = closest_target(spec)
     exported = (ckpt.get('meta') or {}).get('target') if isinstance(
         ckpt.get('meta'), dict) else None
-    if (target is not None and exported in TARGETS
-            and TARGETS[exported].spec == TARGETS[target].spec):
-        # An export names its target; one encoder may have several
-        # (VAD-Base on nuScenes and on Bench2Drive).
-        target = exported
+    # An export names its target; one encoder may have several (VAD-Base on
+    # nuScenes and on Bench2Drive).
+    target = find_target(spec, name=exported, nearest=True)
     problems = None
     if target is not None:
         problems = compare(shapes, expected_keys(TARGETS[target].spec))
@@ -84,3 +100,60 @@ def inspect_checkpoint(path: str) -> Dict[str, object]:
         non_finite=bad,
         meta=meta,
         num_tensors=len(state_dict))
+
+
+def format_inspection(path: str, info: Mapping) -> str:
+    """The inspect tool's report.
+
+    Args:
+        path (str): The file inspected.
+        info (Mapping): From :func:`inspect_checkpoint`.
+    """
+    lines = [
+        f'{path} ({osp.getsize(path) / 2**20:.1f} MiB)',
+        f'  kind      : {KIND_TEXT[info["kind"]]}',
+        f'  top level : {", ".join(map(str, info["top_level"]))}',
+        f'  tensors   : {info["num_tensors"]}'
+    ]
+    meta = info['meta']
+    for k, label in _META_LABELS:
+        if k in meta and not (k == 'experiment_name'
+                              and 'config_name' in meta):
+            lines.append(f'  {label:<10}: {meta[k]}')
+    spec = info['spec']
+    if spec is not None:
+        lines.append(f'  BEV       : {spec.bev_h} rows (y) x {spec.bev_w} '
+                     'columns (x)')
+        lines.append(f'  encoder   : {spec.num_layers} layers, '
+                     f'{spec.num_levels} feature level(s), ResNet-'
+                     f'{spec.depth} stages {list(spec.backbone_out_indices)}')
+    problems = info['problems']
+    if info['target'] is not None and problems is not None:
+        bad = {k: len(problems[k]) for k in PROBLEM_KINDS}
+        if any(bad.values()):
+            verdict = 'NOT transferable as is: ' + ', '.join(
+                f'{n} {k.replace("_", "-")}' for k, n in bad.items() if n)
+        else:
+            verdict = (f'complete, all {len(problems["matched"])} encoder '
+                       'tensors match')
+        lines.append(f'  target    : {info["target"]} -> {verdict}')
+    elif info['kind'] != 'none':
+        lines.append('  target    : none of ' + ', '.join(sorted(TARGETS)))
+    norm = meta.get('image_normalisation')
+    if norm:
+        lines.append(f'  img norm  : {norm}')
+    lines += format_contract_check(meta)
+    lines += [
+        '',
+        format_table(('group', 'tensors', 'parameters'),
+                     [(g, n, p) for g, (n, p) in info['table'].items()],
+                     total=True)
+    ]
+    if problems is not None and has_problems(problems):
+        lines += ['', format_problems(problems, limit=10)]
+    elif info['non_finite']:
+        lines += [
+            '',
+            format_problems(dict(non_finite=info['non_finite']), limit=10)
+        ]
+    return '\n'.join(lines)
