@@ -1,4 +1,5 @@
-"""PaverAtomicLocalBackend: checkpoints are replaced whole or not at all."""
+"""PaverAtomicLocalBackend: checkpoints are replaced whole or not at all,
+with the mode of a file the user writes."""
 import os
 
 import pytest
@@ -27,6 +28,28 @@ def test_save_checkpoint_goes_through_the_atomic_backend(tmp_path):
     assert os.listdir(tmp_path / 'sub') == ['iter_2.pth']  # no temp left
 
 
+@pytest.mark.parametrize('umask', (0o022, 0o002))
+def test_checkpoints_have_the_mode_of_a_plain_file(tmp_path, umask):
+    backend = get_file_backend(str(tmp_path), backend_args=BACKEND_ARGS)
+    old = os.umask(umask)
+    try:
+        save_checkpoint({'state_dict': {
+            'w': torch.ones(2)
+        }},
+                        str(tmp_path / 'epoch_1.pth'),
+                        backend_args=BACKEND_ARGS)
+        backend.put(b'x', str(tmp_path / 'iter_3.pth'))
+        backend.put_text('epoch_1.pth', str(tmp_path / 'last_checkpoint'))
+        with open(tmp_path / 'plain', 'wb') as f:
+            f.write(b'x')
+    finally:
+        os.umask(old)
+    want = os.stat(tmp_path / 'plain').st_mode
+    assert want & 0o777 == 0o666 & ~umask
+    for name in ('epoch_1.pth', 'iter_3.pth', 'last_checkpoint'):
+        assert os.stat(tmp_path / name).st_mode == want, name
+
+
 def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     path = tmp_path / 'iter_1.pth'
     path.write_bytes(b'old complete checkpoint')
@@ -34,7 +57,7 @@ def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     def killed(src, dst):  # the process dies before the rename
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(module.os, 'replace', killed)
+    monkeypatch.setattr(os, 'replace', killed)
     with pytest.raises(KeyboardInterrupt):
         module.PaverAtomicLocalBackend().put(b'new' * 1000, str(path))
     assert path.read_bytes() == b'old complete checkpoint'
