@@ -1,6 +1,7 @@
 """``init_cfg=dict(type='PaverPretrained', ...)``: load the PAVER encoder
 into an mmengine-based downstream model, loudly."""
 import os.path as osp
+import re
 from collections import OrderedDict
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -12,7 +13,8 @@ from mmengine.model.weight_init import update_init_info
 from mmengine.registry import WEIGHT_INITIALIZERS
 
 from ...transfer import (checkpoint_kind, compare, format_problems,
-                         is_transferable, non_finite, read_checkpoint)
+                         is_transferable, non_finite, read_checkpoint,
+                         revise_keys)
 
 Mapping_ = Union[Mapping[str, str], Sequence[Tuple[str, str]]]
 
@@ -30,12 +32,10 @@ def _pairs(mapping: Optional[Mapping_]) -> List[Tuple[str, str]]:
     return pairs
 
 
-def _rename(key: str, pairs: Sequence[Tuple[str, str]]) -> str:
-    """First pair whose source prefix matches wins; others keep the name."""
-    for src, dst in pairs:
-        if key.startswith(src):
-            return dst + key[len(src):]
-    return key
+def _prefix_revise(pairs: Sequence[Tuple[str, str]]) -> List[Tuple[str, str]]:
+    """``(old_prefix, new_prefix)`` pairs as ``revise_keys`` regexes."""
+    return [('^' + re.escape(src), dst.replace('\\', r'\\'))
+            for src, dst in pairs]
 
 
 # Headers of the problem list: the module is what is expected.
@@ -44,6 +44,96 @@ _TITLES = {
     'unexpected': 'unexpected (in checkpoint, not in model)',
     'mismatched': 'shape-mismatched',
 }
+
+
+def _encoder_tensors(state_dict: Mapping[str, torch.Tensor],
+                     prefix: Optional[str]) -> 'OrderedDict':
+    """The transferable tensors, restricted to ``prefix`` and stripped of
+    it (mmengine's ``Pretrained`` semantics)."""
+    encoder = OrderedDict(
+        (k, v) for k, v in state_dict.items() if is_transferable(k))
+    if prefix:
+        encoder = OrderedDict((k[len(prefix):], v) for k, v in encoder.items()
+                              if k.startswith(prefix))
+    return encoder
+
+
+def _match(module: nn.Module, source: Mapping[str, torch.Tensor],
+           pairs: Sequence[Tuple[str, str]],
+           prefix: Optional[str]) -> Dict[str, object]:
+    """Compare ``source`` (module names) with ``module``'s state dict.
+
+    Returns:
+        dict: ``loaded`` (OrderedDict key -> tensor), ``missing``,
+        ``unexpected``, ``mismatched`` ((key, shape) lists) and
+        ``num_fresh``: module tensors outside the encoder (decoders,
+        heads), left to their own initialisation. A module tensor the
+        checkpoint lacks is missing only when it maps back to an encoder
+        key.
+    """
+    own = module.state_dict()
+    problems = compare(
+        OrderedDict((k, tuple(v.shape)) for k, v in source.items()),
+        OrderedDict((k, tuple(v.shape)) for k, v in own.items()))
+    back = [(dst, src) for src, dst in pairs]
+    absent = [k for k, _ in problems['missing']]
+    # Module key -> the checkpoint key it would be read from.
+    sources = [(prefix or '') + k
+               for k in revise_keys(absent, _prefix_revise(back))]
+    missing = [
+        item for item, k in zip(problems['missing'], sources)
+        if is_transferable(k)
+    ]
+    return dict(
+        loaded=OrderedDict((k, source[k]) for k, _ in problems['matched']),
+        missing=missing,
+        unexpected=problems['unexpected'],
+        mismatched=problems['mismatched'],
+        num_fresh=len(problems['missing']) - len(missing))
+
+
+def _report(found: Dict[str, object], where: str, kind: str, num_encoder: int,
+            prefix: Optional[str], allow_partial: bool, allow_empty: bool,
+            logger: str) -> None:
+    """Log the counts; raise on NaN/inf, or on an empty or partial load
+    that is not allowed."""
+    loaded, missing = found['loaded'], found['missing']
+    unexpected, mismatched = found['unexpected'], found['mismatched']
+    summary = (f'PaverPretrained: {where}: {len(loaded)} loaded, '
+               f'{len(missing)} missing, {len(unexpected)} unexpected, '
+               f'{len(mismatched)} shape-mismatched encoder tensors; '
+               f'{found["num_fresh"]} other tensors keep their own init')
+    details = format_problems(
+        dict(missing=missing, unexpected=unexpected, mismatched=mismatched),
+        limit=10,
+        titles=_TITLES,
+        found='checkpoint',
+        expected='model',
+        shape_prefix='')
+    # NaN / inf weights (a diverged run) would silently poison every
+    # downstream step; the export tool refuses them too.
+    bad = non_finite(loaded)
+    if bad:
+        raise RuntimeError(
+            f'PaverPretrained: {where}: {len(bad)} encoder tensors hold NaN '
+            'or inf values, refusing to load them:\n' +
+            '\n'.join(f'  {k}: {what}' for k, what in bad[:10]) +
+            (f'\n  ... and {len(bad) - 10} more' if len(bad) > 10 else ''))
+    if not loaded:
+        msg = (f'{summary}\nnothing of the encoder loads (checkpoint kind: '
+               f'{kind}, {num_encoder} encoder tensors' +
+               (f' under {prefix!r}' if prefix else '') + ')' +
+               (f'\n{details}' if details else ''))
+        if not allow_empty:
+            raise RuntimeError(msg)
+        print_log(msg, logger=logger, level=30)
+    elif missing or unexpected or mismatched:
+        msg = f'{summary}\nonly part of the encoder loads:\n{details}'
+        if not allow_partial:
+            raise RuntimeError(msg)
+        print_log(msg, logger=logger, level=30)
+    else:
+        print_log(summary, logger=logger)
 
 
 def load_encoder_weights(module: nn.Module,
@@ -57,15 +147,15 @@ def load_encoder_weights(module: nn.Module,
     """Copy the encoder sub-tree of a checkpoint into ``module``.
 
     Only the transferable keys (see
-    :mod:`projects.paver.transfer.key_schema`) are read, so the PAVER head
-    of a full pretraining checkpoint is never loaded. Names are then:
+    :mod:`projects.paver.transfer.encoder_keys`) are read, so the PAVER
+    head of a full pretraining checkpoint is never loaded. Names are then:
 
     1. restricted to ``prefix`` and stripped of it (mmengine's ``Pretrained``
        semantics: ``prefix='img_backbone.'`` loads into a backbone module);
     2. renamed by ``mapping``: ``(checkpoint_prefix, model_prefix)`` pairs,
-       the first matching one applied, for downstream models whose layout
-       differs (e.g. ``('pts_bbox_head.transformer.encoder.',
-       'bev_encoder.')``).
+       applied in order as mmengine's ``revise_keys``, for downstream
+       models whose layout differs (e.g.
+       ``('pts_bbox_head.transformer.encoder.', 'bev_encoder.')``).
 
     Counts (against ``module.state_dict()``):
       * loaded: in both, same shape, copied;
@@ -102,85 +192,30 @@ def load_encoder_weights(module: nn.Module,
     pairs = _pairs(mapping)
     ckpt, state_dict = read_checkpoint(checkpoint, map_location=map_location)
     kind = checkpoint_kind(ckpt, state_dict)
-    encoder = OrderedDict(
-        (k, v) for k, v in state_dict.items() if is_transferable(k))
-    if prefix:
-        encoder = OrderedDict((k[len(prefix):], v) for k, v in encoder.items()
-                              if k.startswith(prefix))
-    source = OrderedDict((_rename(k, pairs), v) for k, v in encoder.items())
+    encoder = _encoder_tensors(state_dict, prefix)
+    source = OrderedDict(
+        zip(revise_keys(encoder, _prefix_revise(pairs)), encoder.values()))
     if len(source) != len(encoder):
         raise ValueError(f'PaverPretrained: mapping {pairs} maps several '
                          f'keys of {checkpoint} to one name')
-
-    def to_source(name: str) -> str:
-        """Module key -> the checkpoint key it would be read from."""
-        for src, dst in pairs:
-            if name.startswith(dst):
-                name = src + name[len(dst):]
-                break
-        return (prefix or '') + name
-
-    own = module.state_dict()
-    problems = compare(
-        OrderedDict((k, tuple(v.shape)) for k, v in source.items()),
-        OrderedDict((k, tuple(v.shape)) for k, v in own.items()))
-    loaded = OrderedDict((k, source[k]) for k, _ in problems['matched'])
-    unexpected, mismatched = problems['unexpected'], problems['mismatched']
-    # Module tensors the checkpoint lacks are missing only when they map
-    # back to an encoder key; the rest (decoders, heads) are fresh.
-    missing = [(k, s) for k, s in problems['missing']
-               if is_transferable(to_source(k))]
-    num_fresh = len(problems['missing']) - len(missing)
+    found = _match(module, source, pairs, prefix)
     where = (f'{checkpoint}' + (f' (prefix {prefix!r})' if prefix else '') +
              f' into {type(module).__name__}')
-    summary = (f'PaverPretrained: {where}: {len(loaded)} loaded, '
-               f'{len(missing)} missing, {len(unexpected)} unexpected, '
-               f'{len(mismatched)} shape-mismatched encoder tensors; '
-               f'{num_fresh} other tensors keep their own init')
-    details = format_problems(
-        dict(missing=missing, unexpected=unexpected, mismatched=mismatched),
-        limit=10,
-        titles=_TITLES,
-        found='checkpoint',
-        expected='model',
-        shape_prefix='')
-    # NaN / inf weights (a diverged run) would silently poison every
-    # downstream step; the export tool refuses them too.
-    bad = non_finite(loaded)
-    if bad:
-        raise RuntimeError(
-            f'PaverPretrained: {where}: {len(bad)} encoder tensors hold NaN '
-            'or inf values, refusing to load them:\n' +
-            '\n'.join(f'  {k}: {what}' for k, what in bad[:10]) +
-            (f'\n  ... and {len(bad) - 10} more' if len(bad) > 10 else ''))
-    if not loaded:
-        msg = (f'{summary}\nnothing of the encoder loads (checkpoint kind: '
-               f'{kind}, {len(encoder)} encoder tensors' +
-               (f' under {prefix!r}' if prefix else '') + ')' +
-               (f'\n{details}' if details else ''))
-        if not allow_empty:
-            raise RuntimeError(msg)
-        print_log(msg, logger=logger, level=30)
-    elif missing or unexpected or mismatched:
-        msg = f'{summary}\nonly part of the encoder loads:\n{details}'
-        if not allow_partial:
-            raise RuntimeError(msg)
-        print_log(msg, logger=logger, level=30)
-    else:
-        print_log(summary, logger=logger)
-    if loaded:
+    _report(found, where, kind, len(encoder), prefix, allow_partial,
+            allow_empty, logger)
+    if found['loaded']:
         with torch.no_grad():
-            result = module.load_state_dict(loaded, strict=False)
+            result = module.load_state_dict(found['loaded'], strict=False)
         # Every key was checked above; anything left here is a bug.
         assert not result.unexpected_keys, result.unexpected_keys
     return dict(
         checkpoint=checkpoint,
         kind=kind,
-        loaded=list(loaded),
-        missing=[k for k, _ in missing],
-        unexpected=[k for k, _ in unexpected],
-        mismatched=[k for k, _ in mismatched],
-        num_fresh=num_fresh)
+        loaded=list(found['loaded']),
+        missing=[k for k, _ in found['missing']],
+        unexpected=[k for k, _ in found['unexpected']],
+        mismatched=[k for k, _ in found['mismatched']],
+        num_fresh=found['num_fresh'])
 
 
 def _init_children_first(module: nn.Module) -> None:
