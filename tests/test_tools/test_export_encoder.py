@@ -1,12 +1,10 @@
-"""tools/export_encoder.py as a user runs it: a fresh interpreter, exit
-codes, the printed report, and the real-frame round trip into a freshly
-built encoder. The export logic itself is tested in
-tests/test_transfer/test_export.py."""
+"""tools/export_encoder.py as a user runs it (once in a fresh
+interpreter, otherwise its ``main`` in this process): exit codes, the
+printed report, and the real-frame round trip into a freshly built encoder.
+The export logic itself is tested in tests/test_transfer/test_export.py."""
 import glob
 import os.path as osp
 import re
-import subprocess
-import sys
 
 import pytest
 import torch
@@ -14,21 +12,9 @@ import torch
 from projects.paver.transfer import TARGETS, expected_keys, group_table
 from tests.conftest import NUSCENES_DEMO_INFO
 from tests.test_transfer._checkpoints import (encoder_state_dict,
-                                              paver_checkpoint)
-from tests.test_transfer.test_export import table_row
-
-ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
-
-
-def run_tool(*args: str) -> subprocess.CompletedProcess:
-    """``python tools/export_encoder.py ARGS`` with this interpreter."""
-    return subprocess.run(
-        [sys.executable,
-         osp.join(ROOT, 'tools', 'export_encoder.py'), *args],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=300)
+                                              paver_checkpoint, run_fresh,
+                                              run_tool)
+from tests.test_transfer.test_export import ROOT, table_row
 
 
 @pytest.fixture(scope='module')
@@ -41,7 +27,7 @@ def base_source(tmp_path_factory):
 def test_cli_exports_with_an_inferred_target_and_prints_the_report(
         base_source, tmp_path):
     out = str(tmp_path / 'enc.pth')
-    run = run_tool(base_source, '--out', out)
+    run = run_fresh('export_encoder', base_source, '--out', out)
     assert run.returncode == 0, run.stderr
     assert 'target  : vad-base (200x200 BEV, 6 encoder layers' in run.stdout
     table = group_table(expected_keys(TARGETS['vad-base'].spec).items())
@@ -54,19 +40,21 @@ def test_cli_exports_with_an_inferred_target_and_prints_the_report(
 
 def test_cli_refusals_exit_1_naming_keys_and_files(base_source, tmp_path):
     out = str(tmp_path / 'enc.pth')
-    run = run_tool(base_source, '--out', out, '--target', 'vad-tiny')
+    run = run_tool('export_encoder', base_source, '--out', out, '--target',
+                   'vad-tiny')
     assert run.returncode == 1 and run.stdout == ''
     assert run.stderr.startswith('export_encoder: refused: ')
     assert 'holds a vad-base encoder' in run.stderr
     assert ('pts_bbox_head.bev_embedding.weight: shape [40000, 256], '
             'expected [10000, 256]') in run.stderr
     missing = str(tmp_path / 'nope.pth')
-    run = run_tool(missing, '--out', out)
+    run = run_tool('export_encoder', missing, '--out', out)
     assert run.returncode == 1
     assert f'checkpoint not found: {missing}' in run.stderr
     assert not osp.exists(out)
     # argparse lists the targets the package knows.
-    run = run_tool(base_source, '--out', out, '--target', 'vad-huge')
+    run = run_tool('export_encoder', base_source, '--out', out, '--target',
+                   'vad-huge')
     assert run.returncode == 2 and "'vad-base'" in run.stderr
 
 
@@ -124,16 +112,7 @@ def test_real_frame_bev_identical_after_export_and_strict_load(
     torch.save(paver_checkpoint(source.state_dict(), with_head=False), src)
 
     out = str(tmp_path / 'paver_vad-tiny_encoder.pth')
-    # The CLI as a user runs it: a fresh interpreter, no plugin import.
-    run = subprocess.run([
-        sys.executable,
-        osp.join(ROOT, 'tools', 'export_encoder.py'), src, '--out', out,
-        '--target', 'vad-tiny'
-    ],
-                         capture_output=True,
-                         text=True,
-                         cwd=ROOT,
-                         timeout=120)
+    run = run_tool('export_encoder', src, '--out', out, '--target', 'vad-tiny')
     assert run.returncode == 0, run.stderr
     assert re.search(table_row('total', 411, 29_326_325), run.stdout)
     exported = torch.load(out, weights_only=True)['state_dict']
