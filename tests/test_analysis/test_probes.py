@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from projects.paver.analysis.probes import (CLASSES, REGIONS, ProbeDataset,
-                                            fit_probe, format_per_class_table,
+from projects.paver.analysis.probes import (REGIONS, ProbeDataset, fit_probe,
+                                            format_per_class_table,
                                             format_probe_table, probe_regions,
                                             region_masks, select_cells,
                                             split_train_test)
@@ -108,7 +108,6 @@ def test_probe_table_lists_regions_and_models():
     for text in ('Action corridor', 'Adjacent ring', 'Off-corridor', 'random',
                  'paver', 'ring radius 2 cells'):
         assert text in table
-    assert CLASSES == (0, 1, 2)
     per_class = format_per_class_table(dict(random=res))
     rows = per_class.splitlines()
     # Title, rule, header, rule, one row per region, rule.
