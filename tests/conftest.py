@@ -5,9 +5,13 @@ The real nuScenes frame is found through one setting: the environment variable
 project root). In CI (``CI=true``) a missing frame fails the tests that need
 it; elsewhere they are skipped with the reason.
 """
+import collections
+import collections.abc
+import copy
 import os
 import os.path as osp
 import pickle
+from typing import Optional
 
 import pytest
 
@@ -87,6 +91,54 @@ DEMO_VAL_FRAMES = (2, 2)
 DEMO_FRAMES = DEMO_TRAIN_FRAMES[0]  # keyframes of the first scene
 DEMO_INFO_TRAIN = 'vad_nuscenes_infos_temporal_train.pkl'
 DEMO_INFO_VAL = 'vad_nuscenes_infos_temporal_val.pkl'
+
+_MODELS: 'collections.OrderedDict[str, tuple]' = collections.OrderedDict()
+_MODELS_KEPT = 6  # built models held at once
+
+
+def _plain(value):
+    """``value`` as nested tuples of builtins, mappings with sorted keys."""
+    if isinstance(value, collections.abc.Mapping):
+        return tuple(sorted((str(k), _plain(v)) for k, v in value.items()))
+    if isinstance(value, (list, tuple)):
+        return (type(value).__name__, ) + tuple(_plain(v) for v in value)
+    return value
+
+
+def build_model(model_cfg,
+                seed: Optional[int] = None,
+                init_weights: bool = False):
+    """A fresh copy of the model ``MODELS.build(model_cfg)`` gives.
+
+    Each distinct model dict is built once per test run; every call returns
+    its own ``copy.deepcopy``, so a test may train or edit it freely. With
+    ``seed`` the result, and torch's global generator afterwards, are those
+    of ``torch.manual_seed(seed); MODELS.build(model_cfg)`` (followed by
+    ``model.init_weights()`` with ``init_weights``).
+
+    Args:
+        model_cfg (dict | ConfigDict): A config's ``model``.
+        seed (int, optional): Seed of torch's global generator for the build.
+        init_weights (bool): Call ``init_weights()`` after building.
+    """
+    import torch
+
+    from mmdet3d.registry import MODELS
+    key = f'{seed} {init_weights} {_plain(model_cfg)!r}'
+    if key not in _MODELS:
+        if seed is not None:
+            torch.manual_seed(seed)
+        model = MODELS.build(copy.deepcopy(model_cfg))
+        if init_weights:
+            model.init_weights()
+        _MODELS[key] = (model, torch.random.get_rng_state())
+        while len(_MODELS) > _MODELS_KEPT:
+            _MODELS.popitem(last=False)
+    _MODELS.move_to_end(key)
+    model, rng_state = _MODELS[key]
+    if seed is not None:
+        torch.random.set_rng_state(rng_state)
+    return copy.deepcopy(model)
 
 
 def load_tool(name: str):

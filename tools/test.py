@@ -8,6 +8,7 @@ Multi-GPU / multi-node: ``tools/dist_test.sh CONFIG CHECKPOINT GPUS``.
 import argparse
 import os
 import os.path as osp
+from typing import Optional, Sequence
 
 from mmengine.config import DictAction
 from mmengine.registry import RUNNERS
@@ -18,7 +19,7 @@ from projects.paver.transfer import (CheckpointMismatchError,
                                      check_checkpoint_fits)
 
 
-def parse_args() -> argparse.Namespace:
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description='PAVER evaluation')
     parser.add_argument('config', help='config file')
     parser.add_argument('checkpoint', help='checkpoint file')
@@ -34,13 +35,13 @@ def parse_args() -> argparse.Namespace:
         default='none',
         help='job launcher')
     parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     os.environ.setdefault('LOCAL_RANK', str(args.local_rank))
     return args
 
 
-def main() -> None:
-    args = parse_args()
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    args = parse_args(argv)
     for what, path in (('config', args.config), ('checkpoint',
                                                  args.checkpoint)):
         if not osp.isfile(path):

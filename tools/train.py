@@ -10,6 +10,7 @@ import argparse
 import logging
 import os
 import os.path as osp
+from typing import Optional, Sequence
 
 import torch
 from mmengine.config import Config, DictAction
@@ -21,7 +22,7 @@ from projects.paver.engine.backbone_weights import torchvision_weights_problem
 from projects.paver.engine.runner_setup import load_cfg
 
 
-def parse_args() -> argparse.Namespace:
+def parse_args(argv: Optional[Sequence[str]] = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description='PAVER pretraining')
     parser.add_argument('config', help='config file')
     parser.add_argument(
@@ -56,7 +57,7 @@ def parse_args() -> argparse.Namespace:
         default='none',
         help='job launcher')
     parser.add_argument('--local_rank', '--local-rank', type=int, default=0)
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     os.environ.setdefault('LOCAL_RANK', str(args.local_rank))
     return args
 
@@ -92,8 +93,8 @@ def build_cfg(args: argparse.Namespace) -> Config:
     return cfg
 
 
-def main() -> None:
-    cfg = build_cfg(parse_args())
+def main(argv: Optional[Sequence[str]] = None) -> None:
+    cfg = build_cfg(parse_args(argv))
     problem = torchvision_weights_problem(cfg, cfg.filename)  # fail early
     if problem:
         raise SystemExit(problem)

@@ -1,9 +1,8 @@
 """tools/train.py fails before building the Runner when a config's
 ``torchvision://`` ImageNet weights cannot be resolved, and says how to point
 the backbone at a local file instead."""
+import copy
 import os.path as osp
-import subprocess
-import sys
 
 import pytest
 from mmengine.config import Config
@@ -11,6 +10,7 @@ from mmengine.config import Config
 from projects.paver.engine.backbone_weights import (
     check_torchvision_weights, torchvision_checkpoints, torchvision_error,
     torchvision_weights_problem)
+from tests.conftest import load_tool
 
 ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
 NUS_CONFIG = osp.join(ROOT, 'configs', 'paver',
@@ -67,8 +67,8 @@ def test_advice_names_the_key_the_file_and_the_gpu_setup(nus_cfg):
         check_torchvision_weights(nus_cfg, NUS_CONFIG, _unavailable)
 
 
-def test_a_local_checkpoint_or_a_working_torchvision_passes(tmp_path):
-    cfg = Config.fromfile(NUS_CONFIG, import_custom_modules=False)
+def test_a_local_checkpoint_or_a_working_torchvision_passes(nus_cfg, tmp_path):
+    cfg = copy.deepcopy(nus_cfg)
     assert torchvision_weights_problem(cfg, NUS_CONFIG, _available) is None
     cfg.merge_from_dict({KEY: str(tmp_path / 'resnet50-0676ba61.pth')})
     assert torchvision_checkpoints(cfg.model) == []
@@ -86,17 +86,10 @@ def test_the_demo_config_needs_no_torchvision():
     not TORCHVISION_MISSING, reason='torchvision loads here (GPU set-up)')
 def test_train_fails_before_building_the_runner(tmp_path):
     work_dir = tmp_path / 'work'
-    proc = subprocess.run([
-        sys.executable,
-        osp.join(ROOT, 'tools', 'train.py'), NUS_CONFIG, '--work-dir',
-        str(work_dir)
-    ],
-                          capture_output=True,
-                          text=True,
-                          cwd=ROOT,
-                          timeout=600)
-    assert proc.returncode == 1, proc.stderr[-2000:]
-    assert f'--cfg-options {KEY}=/path/to/resnet50-0676ba61.pth' in \
-        proc.stderr
+    with pytest.raises(SystemExit) as exit_info:
+        load_tool('train').main([NUS_CONFIG, '--work-dir', str(work_dir)])
+    # A message as the exit status: the interpreter prints it and exits 1.
+    assert f'--cfg-options {KEY}=/path/to/resnet50-0676ba61.pth' in str(
+        exit_info.value.code)
     # The Runner creates the work dir first thing: it was never built.
     assert not work_dir.exists()

@@ -1,20 +1,14 @@
-"""Reading checkpoints: Runner checkpoints under torch >= 2.6, any
+"""Reading checkpoints (Runner checkpoints under torch >= 2.6, any
 checkpoint's encoder in PAVER's names, what a file is, whether it fits a
-model; and the one atomic file write.
+model) and the one atomic file write.
 
-mmengine 0.10.7 calls ``torch.load`` without ``weights_only`` (resume,
-``load_from``, ``tools/test.py``, ``load_checkpoint``). Since torch 2.6 that
-means ``weights_only=True``, which refuses what mmengine itself pickles into
-every checkpoint: the message hub's ``HistoryBuffer`` (whose statistics are
-bound methods, pickled through ``getattr``) and numpy arrays and scalars.
-Turning the safety off would let a checkpoint run any code, so
-:func:`load_runner_checkpoint` unpickles with an explicit allowlist of
-exactly the globals mmengine writes, and resolves ``getattr`` only to a
-HistoryBuffer's own statistics methods. Anything else is refused with its
-name.
-
-torch only at import time; mmengine is imported when a Runner checkpoint is
-actually read.
+mmengine 0.10.7 calls ``torch.load`` without ``weights_only``, which torch
+>= 2.6 makes ``weights_only=True``: that refuses what mmengine pickles into
+every checkpoint (the message hub's ``HistoryBuffer``, pickled through
+``getattr``, and numpy values). :func:`load_runner_checkpoint` unpickles
+with an allowlist of exactly the globals mmengine writes instead of turning
+the safety off; anything else is refused with its name. torch only at
+import time; mmengine when a Runner checkpoint is read.
 """
 import hashlib
 import os

@@ -1,16 +1,12 @@
-"""What must agree between the pretraining and the downstream model, beyond
+"""What must agree between the pretraining and the downstream model beyond
 the keys and shapes (docs/method.md, sections 6, 7 and 9), and the two
-config readers that fill it in.
-
-The contract is the flat table of every such number: the encoder's
-(:class:`.encoder_keys.EncoderSpec`) and its inputs'
-(:class:`InputContract`). :func:`contract_table` builds it from the two;
-:func:`contract_from_paver_config` reads it from a PAVER pretraining config
-(an export stores it in ``meta['contract']``) and
-:func:`contract_from_mmcv1_config` from a downstream's mmcv-1.x config (VAD
-layout); :func:`compare_contracts` names the rows that differ.
-
-Standard library only.
+config readers that fill it in: :func:`contract_table` builds the flat
+table from an :class:`.encoder_keys.EncoderSpec` and an
+:class:`InputContract`; :func:`contract_from_paver_config` reads it from a
+PAVER pretraining config (an export stores it in ``meta['contract']``),
+:func:`contract_from_mmcv1_config` from a downstream's mmcv-1.x config;
+:func:`compare_contracts` names the rows that differ. Standard library
+only.
 """
 import math
 from collections import OrderedDict

@@ -1,19 +1,8 @@
 """Does an encoder export fit a downstream config? For
-``tools/check_downstream.py``: reading the downstream's own mmcv-1.x config,
-the check and its report.
-
-hustvl/VAD, wzzheng/GenAD and Bench2DriveZoo configure their models with
-mmcv 1.x Python config files: ``_base_`` files (paths relative to the
-file) merged dict by dict under the file's own values (``_delete_=True``
-replaces instead), then the file's variables. :func:`load_mmcv1_config`
-does exactly that with the standard library, without mmcv 1.x or the
-downstream's plugin code. Every contract row of the export
-(``meta['contract']``, the pretraining config's numbers) is then compared
-with the same row of that config
-(:func:`.contract.contract_from_mmcv1_config`); the rows that do not
-change the transferred numbers (:data:`.contract.SOFT_NAMES`) only warn.
-The export's keys and shapes are checked against the encoder that config
-implies.
+``tools/check_downstream.py`` (README "Downstream models"): the
+downstream's own mmcv-1.x config read without mmcv 1.x, every contract row
+of the export compared with it (:data:`.contract.SOFT_NAMES` only warn),
+the export's keys checked against the encoder it implies, and the report.
 """
 import copy
 import os.path as osp
@@ -64,7 +53,10 @@ def _lookup(cfg: Mapping, dotted: str, path: str) -> Any:
 
 
 def load_mmcv1_config(path: str, _seen: Optional[List[str]] = None) -> dict:
-    """The variables of an mmcv 1.x config file, ``_base_`` files merged.
+    """The variables of an mmcv 1.x config file, as mmcv 1.x reads it:
+    ``_base_`` files (paths relative to the file) merged dict by dict under
+    the file's own values (``_delete_=True`` replaces instead), then the
+    file's variables; ``{{_base_.x}}`` placeholders resolved.
 
     Args:
         path (str): Config file.

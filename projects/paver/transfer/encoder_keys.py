@@ -14,7 +14,7 @@ terminaltables inside :func:`format_table`).
 """
 import re
 from collections import OrderedDict
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Dict, Iterable, List, Mapping, Optional, Sequence, Tuple
 
 Shape = Tuple[int, ...]
@@ -163,12 +163,6 @@ class EncoderSpec:
         return (f'{self.bev_h}x{self.bev_w} BEV, {self.num_layers} encoder '
                 f'layers, {self.num_levels} {levels}, ResNet-{self.depth} '
                 f'{stages}')
-
-    def to_meta(self) -> Dict[str, object]:
-        """Built-in types only (for an export's meta)."""
-        meta = asdict(self)
-        meta['backbone_out_indices'] = list(self.backbone_out_indices)
-        return meta
 
     @property
     def fpn_in_channels(self) -> Tuple[int, ...]:

@@ -1,20 +1,8 @@
 """Export the transferable BEV encoder of a PAVER checkpoint for a
-downstream model (docs/method.md, section 7), and the export's report.
-
-Keeps exactly the encoder keys of the target under the downstream's names
-and writes a plain ``{'state_dict': {name: tensor}, 'meta': {built-in
-values}}`` that ``torch.load(..., weights_only=True)`` and VAD's mmcv 1.x
-``load_from`` read. VAD loads ``load_from`` non-strictly and skips a tensor
-whose shape differs with only a warning, so the export refuses (offending
-keys and shapes listed) a missing or unexpected key, a shape that differs
-from the target, or a NaN/inf tensor. The file is written atomically,
-re-read and compared tensor by tensor before it replaces ``out``.
-
-The meta records what must agree downstream (``contract``, read from the
-pretraining config the checkpoint stores), the rows that differ from the
-target's downstream config (``contract_check``, a warning: the config a
-user fine-tunes with may differ from the repository's) and the sha256 of
-every tensor (``tensor_sha256``).
+downstream model, and the export's report (README "Downstream models",
+docs/method.md section 7): exactly the target's encoder keys under the
+downstream's names, refused on any key, shape or NaN/inf problem, written
+atomically and re-read before it replaces ``out``.
 """
 import datetime
 import os.path as osp

@@ -110,6 +110,12 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
             point_cloud_range=VAD_POINT_CLOUD_RANGE,
             img_norm=IMAGENET_RGB,
             img_scale=0.4)),
+    # Names checked in Bench2DriveZoo at 10a2e5d: UniADTrack (img_backbone,
+    # img_neck, pts_bbox_head = BEVFormerTrackHead, an mmdet DETRHead with
+    # bev_embedding, positional_encoding row/col_embed, transformer =
+    # UniADPerceptionTransformer with level_embeds, cams_embeds, can_bus_mlp
+    # and a BEVFormerEncoder) are VAD's; tiny_track_map_b2d.py and
+    # tiny_e2e_b2d.py state this encoder and these inputs.
     DownstreamTarget(
         name='uniad-tiny-b2d',
         repo=_B2DZOO,
@@ -125,6 +131,8 @@ TARGETS: Dict[str, DownstreamTarget] = OrderedDict((t.name, t) for t in (
             img_norm=BGR_STD1,
             img_scale=1.0,
             camera_order=B2D_CAMERA_ORDER)),
+    # Bench2DriveZoo's VAD_head.py and VAD_transformer.py are hustvl/VAD's
+    # VADHead and VADPerceptionTransformer under other import paths.
     DownstreamTarget(
         name='vad-base-b2d',
         repo=_B2DZOO,
@@ -165,26 +173,15 @@ def find_target(spec: Optional[EncoderSpec],
                 config: Optional[str] = None,
                 contract: Optional[Mapping] = None,
                 nearest: bool = False) -> Optional[str]:
-    """The target for an encoder of ``spec``.
-
-    The candidates are the targets whose spec is ``spec`` (several
-    downstream models share one encoder: VAD-Base on nuScenes and on
-    Bench2Drive); with ``nearest``, and no target of exactly ``spec``,
-    those of :func:`_nearest_spec`. Among them the first of these wins:
-    the one called ``name``; the one whose repository config ``config``
-    ends with; the one whose contract ``contract`` meets best (fewest
-    mismatched rows, the first on a tie); the first.
-
-    Args:
-        spec (EncoderSpec, optional): The encoder, e.g. from
-            :func:`.encoder_keys.infer_spec`; None gives None.
-        name (str, optional): A preferred target (an export's own).
-        config (str, optional): A downstream config file path.
-        contract (Mapping, optional): A pretraining contract.
-        nearest (bool): Fall back to the nearest spec.
+    """The target for an encoder of ``spec``: among the targets of exactly
+    ``spec`` (with ``nearest`` and none of them, of :func:`_nearest_spec`),
+    the one called ``name``, else the one whose repository config
+    ``config`` ends with, else the one whose contract ``contract`` (a
+    pretraining's) meets best, the first on a tie, else the first.
 
     Returns:
-        str | None: A name of :data:`TARGETS`, None if no target fits.
+        str | None: A name of :data:`TARGETS`; None for a None ``spec`` or
+        when no target fits.
     """
     if spec is None:
         return None

@@ -9,6 +9,7 @@ from mmengine.structures import BaseDataElement
 from mmdet3d.registry import MODELS
 from mmdet3d.structures import Det3DDataSample
 from mmdet3d.utils import register_all_modules
+from tests.conftest import build_model
 
 register_all_modules(init_default_scope=True)
 import projects.paver.models  # noqa: E402,F401
@@ -18,12 +19,11 @@ S, T = 3, 4
 
 
 def build(cfg, **head_kwargs):
+    """A fresh model (seed 0, initialised) with ``head_kwargs`` set on its
+    PAVER head."""
     cfg = copy.deepcopy(cfg)
     cfg['paver_head'].update(head_kwargs)
-    torch.manual_seed(0)
-    model = MODELS.build(cfg)
-    model.init_weights()
-    return model
+    return build_model(cfg, seed=0, init_weights=True)
 
 
 def make_samples(make_metas, bs, bev_hw=(20, 20), seed=0):

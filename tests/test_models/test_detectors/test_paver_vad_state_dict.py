@@ -7,8 +7,8 @@ import pytest
 import torch
 from mmengine import Config
 
-from mmdet3d.registry import MODELS
 from mmdet3d.utils import register_all_modules
+from tests.conftest import build_model
 
 register_all_modules(init_default_scope=True)
 import projects.paver.models  # noqa: E402,F401
@@ -135,8 +135,7 @@ def test_transfer_target_keys_equal_the_keys_written_out_here(name):
 
 @pytest.mark.parametrize('name', sorted(EXPECTED))
 def test_transferable_keys_and_shapes_equal_vad(name):
-    cfg = Config.fromfile(osp.join(CFG_DIR, name))
-    model = MODELS.build(cfg.model)
+    model = build_model(Config.fromfile(osp.join(CFG_DIR, name)).model)
     exp = EXPECTED[name]
     expected = resnet50_keys()
     expected.update(fpn_keys(*exp['fpn']))

@@ -12,6 +12,7 @@ register_all_modules(init_default_scope=True)
 import projects.paver.models  # noqa: E402,F401
 from projects.paver.models.encoders.paver_perception_transformer import \
     _first_camera_hw  # noqa: E402
+from projects.paver.structures import VAD_CAMERA_ORDER  # noqa: E402
 
 PC_RANGE = (-15., -30., -2., 15., 30., 2.)
 EMBED = 64
@@ -290,15 +291,15 @@ def test_transformer_embeddings_and_errors(make_metas):
 
 
 def test_real_frame_cameras_see_their_side(nuscenes_demo_info):
-    """Real nuScenes calibration, images scaled 0.4 and padded to 384 x
-    640: the front camera only sees cells ahead (y > 0), the back camera
-    only behind, and together the six see nearly every BEV cell."""
+    """Real nuScenes calibration in VAD's camera order, images scaled 0.4 and
+    padded to 384 x 640: the front camera only sees cells ahead (y > 0), the
+    back camera only behind, the front-right (second) camera mostly cells
+    right of the car (x > 0), the front-left (third) mostly left, and
+    together the six see nearly every BEV cell."""
     info = nuscenes_demo_info['data_list'][0]
-    order = ('CAM_FRONT', 'CAM_FRONT_RIGHT', 'CAM_FRONT_LEFT', 'CAM_BACK',
-             'CAM_BACK_LEFT', 'CAM_BACK_RIGHT')
     scale = np.diag([0.4, 0.4, 1, 1])
     l2i = []
-    for cam in order:
+    for cam in VAD_CAMERA_ORDER:
         k = np.eye(4)
         k[:3, :3] = np.asarray(info['images'][cam]['cam2img'])
         l2i.append(scale @ k @ np.asarray(info['images'][cam]['lidar2cam']))
@@ -309,8 +310,11 @@ def test_real_frame_cameras_see_their_side(nuscenes_demo_info):
                                  torch.tensor([[384., 640.]]))
     seen = mask[:, 0].any(-1)  # (6, Q)
     y = -30 + (torch.arange(400) // 20 + 0.5) * 3.0
+    x = -15 + (torch.arange(400) % 20 + 0.5) * 1.5
     assert seen[0].any() and (y[seen[0]] > 0).all()
     assert seen[3].any() and (y[seen[3]] < 0).all()
+    assert (x[seen[1]] > 0).float().mean() > 0.8
+    assert (x[seen[2]] < 0).float().mean() > 0.8
     assert seen.any(0).float().mean() > 0.9
 
 

@@ -181,10 +181,11 @@ class PaverPseudoLidarFromDepth(BaseTransform):
             when None.
         stride (int): Pixel subsampling (see :func:`unproject_depth`). 8
             keeps up to 22.5k points per 1600 x 900 camera (~120k per sample,
-            3.5x a 32-beam sweep): on the demo scene it reproduces the LiDAR
-            obstacle cells as well as stride 4 (92.3 % vs 93.3 % within one
-            cell) at a quarter of the ray-tracing time; reading the six PNGs
-            (~15 ms each) then dominates.
+            3.5x a 32-beam sweep), a quarter of stride 4's rays to trace;
+            reading the six depth files then dominates. How well the config's
+            stride reproduces the LiDAR obstacle cells is tested (and printed
+            with ``-s``) by ``tests/test_datasets/test_transforms/
+            test_paver_pseudo_lidar_from_depth.py``.
         min_depth, max_depth (float): Valid depth, metres. 80 m: the
             farthest BEV cell corner is ~34 m away, and farther pixels still
             free the cells their rays cross.
