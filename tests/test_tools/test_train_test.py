@@ -3,12 +3,12 @@
 The demo config at a reduced image size (VAD-Tiny's model, 1600 x 900 scaled
 by 0.1) keeps one step of the full ResNet-50 + BEVFormer encoder cheap.
 """
+import glob
 import os
 import os.path as osp
 import re
 import subprocess
 import sys
-import time
 
 import pytest
 import torch
@@ -53,47 +53,61 @@ def _losses(log: str) -> list:
     return [float(v) for v in re.findall(r'loss_risk: ([0-9.naife+-]+)', log)]
 
 
-def test_train_then_test(demo_scene, tmp_path):
+def _in_process(tool: str, argv: list, name: str) -> None:
+    """``tools/<tool>.py``'s ``main(argv)`` in this process, its Runner under
+    a name of its own: mmengine keeps one logger and one visualizer per name
+    in a process."""
+    from tests.conftest import load_tool
+    load_tool(tool).main([
+        *argv, f'experiment_name={name}', f'visualizer.name=visualizer_{name}'
+    ])
+
+
+def _log(work: str) -> str:
+    log_file, = glob.glob(osp.join(work, '*', '*.log'))
+    with open(log_file) as f:
+        return f.read()
+
+
+def test_train_then_test(demo_scene, tmp_path, capsys):
+    """Train one iteration and validate, evaluate the checkpoint with
+    tools/test.py; an encoder-only export is refused there, naming what it
+    lacks."""
     work = str(tmp_path / 'work')
-    out = _run([
-        sys.executable, 'tools/train.py', CONFIG, '--work-dir', work,
-        *_options(demo_scene, 2)
-    ], PROJECT_ROOT)
-    losses = _losses(out)
-    assert len(losses) == 2 and all(torch.isfinite(torch.tensor(losses)))
+    _in_process('train',
+                [CONFIG, '--work-dir', work, *_options(demo_scene, 1)],
+                'train_then_test')
+    log = _log(work)
+    losses = _losses(log)
+    assert len(losses) == 1 and all(torch.isfinite(torch.tensor(losses)))
     ckpt = osp.join(work, 'epoch_1.pth')
-    assert osp.isfile(ckpt)
     state = torch.load(ckpt, map_location='cpu', weights_only=False)
-    assert state['meta']['iter'] == 2
+    assert state['meta']['iter'] == 1
     assert any(k.startswith('paver_head.') for k in state['state_dict'])
     # The end-of-epoch validation ran the metric.
-    assert 'paver/risk_bce' in out
-    out = _run([
-        sys.executable, 'tools/test.py', CONFIG, ckpt, '--work-dir',
-        str(tmp_path / 'test'), *_options(demo_scene, 2)
-    ], PROJECT_ROOT)
-    risk_bce = float(re.search(r'paver/risk_bce: ([0-9.]+)', out).group(1))
+    assert 'paver/risk_bce' in log
+    test_work = str(tmp_path / 'test')
+    _in_process(
+        'test',
+        [CONFIG, ckpt, '--work-dir', test_work, *_options(demo_scene, 1)],
+        'train_then_test_test')
+    risk_bce = float(
+        re.search(r'paver/risk_bce: ([0-9.]+)', _log(test_work)).group(1))
     assert 0 < risk_bce < 10
     # An encoder-only export does not "evaluate" with a random head.
     export = str(tmp_path / 'encoder.pth')
-    _run([
-        sys.executable, 'tools/export_encoder.py', ckpt, '--out', export,
-        '--target', 'vad-tiny'
-    ], PROJECT_ROOT)
-    proc = subprocess.run([
-        sys.executable, 'tools/test.py', CONFIG, export, '--work-dir',
-        str(tmp_path / 'test2'), *_options(demo_scene, 2)
-    ],
-                          cwd=PROJECT_ROOT,
-                          capture_output=True,
-                          text=True,
-                          timeout=900,
-                          env={
-                              **os.environ, 'PYTHONPATH': PROJECT_ROOT
-                          })
-    assert proc.returncode != 0
-    assert 'encoder export' in proc.stderr and 'paver_head.' in proc.stderr
-    assert 'paver/risk_bce' not in proc.stdout + proc.stderr
+    from tests.conftest import load_tool
+    assert load_tool('export_encoder').main(
+        [ckpt, '--out', export, '--target', 'vad-tiny']) == 0
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as refused:
+        _in_process('test', [
+            CONFIG, export, '--work-dir',
+            str(tmp_path / 'test2'), *_options(demo_scene, 1)
+        ], 'train_then_test_export')
+    message = str(refused.value.code)
+    assert 'encoder export' in message and 'paver_head.' in message
+    assert 'paver/risk_bce' not in capsys.readouterr().out
 
 
 def test_missing_config_and_checkpoint_are_named(tmp_path):
@@ -124,16 +138,23 @@ def test_two_gloo_processes_match_one_process(demo_scene, tmp_path):
     do not depend on the rank, and no dropout, whose masks each process
     draws for itself."""
     layer = 'model.pts_bbox_head.transformer.encoder.transformerlayers'
+    # A 50 x 50 grid of VAD-Tiny's range, as in the resume tests.
+    grid = [
+        f'{key}.bev_grid.bev_hw=(50,50)'
+        for key in ('model.pts_bbox_head', 'model.paver_head',
+                    'train_dataloader.dataset', 'val_dataloader.dataset')
+    ]
     same = [
-        *_options(demo_scene, 2),
+        *_options(demo_scene, 2), *grid,
         'train_dataloader.dataset.pipeline.4.test_mode=True',
         'train_cfg.val_interval=10', f'{layer}.ffn_dropout=0.0',
         f'{layer}.attn_cfgs.0.dropout=0.0', f'{layer}.attn_cfgs.1.dropout=0.0'
     ]
-    single = _run([
-        sys.executable, 'tools/train.py', CONFIG, '--work-dir',
+    _in_process('train', [
+        CONFIG, '--work-dir',
         str(tmp_path / 'one'), *same, 'train_dataloader.batch_size=2'
-    ], PROJECT_ROOT)
+    ], 'one_process')
+    single = _log(str(tmp_path / 'one'))
     work = str(tmp_path / 'dist')
     dist = _run([
         'bash', 'tools/dist_train.sh', CONFIG, '2', '--work-dir', work, *same
@@ -151,109 +172,183 @@ def test_two_gloo_processes_match_one_process(demo_scene, tmp_path):
     assert one[0] > 0 and one[1] > 0
 
 
-def _lrs(log: str) -> dict:
-    """Iteration -> logged lr, from 'Epoch(train) [e][i/n] ... lr: x' lines."""
-    out = {}
-    for epoch, i, n, lr in re.findall(
-            r'Epoch\(train\) \[(\d+)\]\[\s*(\d+)/(\d+)\].*? lr: ([0-9.e+-]+)',
-            log):
-        out[(int(epoch) - 1) * int(n) + int(i)] = float(lr)
-    return out
+# Resume: the demo at a tenth of the image size and on a 50 x 50 grid of
+# VAD-Tiny's range (a fifth of a 100 x 100 step's time; the model, the
+# targets and the datasets follow the grid) on its first 3 training samples
+# for 2 epochs (6 iterations; the second epoch from a new DataLoader
+# iterator), a checkpoint every iteration, no validation; the recorder hook
+# writes every iteration's batch digests, lr and losses (full precision).
+RESUME_ITERS = 6
+RESUME_CONFIG = f"""_base_ = [{CONFIG!r}]
+_grid_ = dict(_base_.bev_grid, bev_hw=(50, 50))
+model = dict(pts_bbox_head=dict(bev_grid=_grid_),
+             paver_head=dict(bev_grid=_grid_))
+train_dataloader = dict(dataset=dict(bev_grid=_grid_))
+custom_imports = dict(
+    imports=_base_.custom_imports['imports'] +
+    ['tests.test_tools._batch_recorder'],
+    allow_failed_imports=False)
+custom_hooks = [dict(type='PaverBatchRecorderHook')]
+default_hooks = dict(checkpoint=dict(by_epoch=False, interval=1))
+train_cfg = dict(max_epochs=2)
+param_scheduler = [
+    _base_.param_scheduler[0],
+    dict(_base_.param_scheduler[1], end=2, T_max=2)
+]
+val_dataloader = None
+val_cfg = None
+val_evaluator = None
+visualizer = dict(vis_backends=[dict(type='LocalVisBackend')])
+"""
 
 
-def test_resume_after_kill_continues_the_schedule(demo_scene, tmp_path):
-    """Kill training after its first checkpoint, rerun with --resume: it
-    continues at that checkpoint's iteration with the uninterrupted lr."""
-    opts = [
-        *_options(demo_scene, 2), 'train_cfg.max_epochs=2',
-        'train_cfg.val_interval=10', 'param_scheduler.1.end=2',
-        'param_scheduler.1.T_max=2'
-    ]
-    cmd = [sys.executable, 'tools/train.py', CONFIG]
-    reference = _lrs(
-        _run(cmd + ['--work-dir', str(tmp_path / 'ref'), *opts], PROJECT_ROOT))
-    assert sorted(reference) == [1, 2, 3, 4]
-
-    work = tmp_path / 'killed'
-    proc = subprocess.Popen(
-        cmd + ['--work-dir', str(work), *opts],
-        cwd=PROJECT_ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env={
-            **os.environ, 'PYTHONPATH': PROJECT_ROOT
-        })
-    try:
-        deadline = time.time() + 600
-        while not (work / 'last_checkpoint').is_file() and proc.poll() is None:
-            assert time.time() < deadline, 'no checkpoint within 10 minutes'
-            time.sleep(0.5)
-    finally:
-        proc.kill()
-        proc.wait()
-    assert not (work /
-                'epoch_2.pth').exists(), 'killed too late to test a resume'
-    out = _run(cmd + ['--work-dir', str(work), '--resume', *opts],
-               PROJECT_ROOT)
-    assert 'resumed epoch: 1, iter: 2' in out
-    resumed = _lrs(out)
-    assert sorted(resumed) == [3, 4]
-    for it in (3, 4):
-        assert resumed[it] == pytest.approx(reference[it], rel=1e-4)
-    assert (work / 'epoch_2.pth').is_file()
+def _resume_options(demo: dict, num_workers: int = 0, **extra) -> dict:
+    loader = 'train_dataloader'
+    return {
+        f'{loader}.dataset.data_root': demo['root'],
+        f'{loader}.dataset.ann_file': demo['infos'],
+        f'{loader}.dataset.indices': 3,
+        f'{loader}.dataset.pipeline.1.scale': 0.1,
+        f'{loader}.num_workers': num_workers,
+        **extra
+    }
 
 
-def test_mid_epoch_resume_sees_the_same_batches_and_targets(
-        demo_scene, tmp_path):
-    """Checkpoints by iteration, kill -9 after one, --resume: the resumed
-    run continues the epoch with exactly the batches and training-mode
-    targets (perturbed actions) the uninterrupted run had, and stops where
-    it stops."""
-    cfg = tmp_path / 'record.py'
-    cfg.write_text(
-        f"_base_ = [{CONFIG!r}]\n"
-        "custom_imports = dict(imports=_base_.custom_imports['imports'] + "
-        "['tests.test_tools._batch_recorder'], allow_failed_imports=False)\n"
-        "custom_hooks = [dict(type='PaverBatchRecorderHook')]\n"
-        "default_hooks = dict(checkpoint=dict(by_epoch=False, interval=1))\n")
-    opts = _options(demo_scene, 3)[:-1]  # keep the recorder hook
-    cmd = [sys.executable, 'tools/train.py', str(cfg)]
-    _run(cmd + ['--work-dir', str(tmp_path / 'ref'), *opts], PROJECT_ROOT)
-    reference = _records(tmp_path / 'ref')
-    assert [r['iter'] for r in reference] == [1, 2, 3]
-    assert len({r['action_centers'] for r in reference}) == 3
+def _train_here(config: str, work_dir, options: dict, resume_from=None):
+    """Train in this process (a new Runner re-seeds, as a new process
+    starts), resumed from ``resume_from`` when given; the run's records."""
+    from mmengine.runner import Runner
 
-    work = tmp_path / 'killed'
-    proc = subprocess.Popen(
-        cmd + ['--work-dir', str(work), *opts],
-        cwd=PROJECT_ROOT,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env={
-            **os.environ, 'PYTHONPATH': PROJECT_ROOT
-        })
-    try:
-        deadline = time.time() + 600
-        while not (work / 'last_checkpoint').is_file() and proc.poll() is None:
-            assert time.time() < deadline, 'no checkpoint within 10 minutes'
-            time.sleep(0.2)
-    finally:
-        proc.kill()  # SIGKILL
-        proc.wait()
-    last = (work / 'last_checkpoint').read_text().strip()
-    done = int(re.search(r'iter_(\d+)\.pth', last).group(1))
-    assert done < 3, 'killed too late to test a mid-epoch resume'
-    (work / 'batches.jsonl').unlink()
-    out = _run(cmd + ['--work-dir', str(work), '--resume', *opts],
-               PROJECT_ROOT)
-    assert f'resumed epoch: 0, iter: {done}' in out
-    resumed = _records(work)
-    assert resumed == reference[done:]
-    assert (work / 'iter_3.pth').is_file()
-    assert not (work / 'iter_4.pth').exists()
+    from projects.paver.engine.runner_setup import load_cfg
+    cfg = load_cfg(config, str(work_dir), options, 'none')
+    # mmengine keeps one logger / message hub / visualizer per name.
+    name = f'{osp.basename(osp.dirname(str(work_dir)))}_{work_dir.name}'
+    cfg.experiment_name = name
+    cfg.visualizer.name = f'visualizer_{name}'
+    if resume_from is not None:
+        cfg.resume, cfg.load_from = True, str(resume_from)
+    Runner.from_cfg(cfg).train()
+    return _records(work_dir)
 
 
-def _records(work) -> list:
+def _records(work, name: str = 'batches.jsonl') -> list:
     import json
-    with open(osp.join(str(work), 'batches.jsonl')) as f:
+    with open(osp.join(str(work), name)) as f:
         return [json.loads(line) for line in f]
+
+
+def _assert_same_state(a_path, b_path) -> None:
+    """Every state-dict tensor, every optimizer state tensor and the random
+    state of two checkpoints are equal (torch.equal)."""
+    a, b = (
+        torch.load(str(p), map_location='cpu', weights_only=False)
+        for p in (a_path, b_path))
+    assert a['meta']['iter'] == b['meta']['iter']
+    assert list(a['state_dict']) == list(b['state_dict'])
+    differ = [
+        k for k, v in a['state_dict'].items()
+        if not torch.equal(v, b['state_dict'][k])
+    ]
+    assert not differ, (f'{len(differ)} of {len(a["state_dict"])} tensors '
+                        f'differ, e.g. {differ[:3]}')
+    sa, sb = a['optimizer']['state'], b['optimizer']['state']
+    assert sa.keys() == sb.keys() and len(sa) > 0
+    for i in sa:
+        assert sa[i].keys() == sb[i].keys()
+        assert all(torch.equal(sa[i][k], sb[i][k]) for k in sa[i]), i
+    ra, rb = a['random_state'], b['random_state']
+    assert ra['per_rank'] == rb['per_rank']
+    for x, y in zip(ra['states'], rb['states']):
+        assert x['python'] == y['python'] and x['numpy'] == y['numpy']
+        assert torch.equal(x['torch'], y['torch'])
+
+
+@pytest.fixture(scope='module')
+def resume_config(tmp_path_factory) -> str:
+    config = tmp_path_factory.mktemp('resume_config') / 'resume.py'
+    config.write_text(RESUME_CONFIG)
+    return str(config)
+
+
+@pytest.fixture(scope='module')
+def resume_reference(demo_scene, resume_config, tmp_path_factory) -> dict:
+    """The uninterrupted run (0 workers): its config, work dir, records."""
+    work = tmp_path_factory.mktemp('resume') / 'ref'
+    records = _train_here(resume_config, work, _resume_options(demo_scene))
+    return dict(config=resume_config, work=work, records=records)
+
+
+def test_resume_mid_epoch_is_the_uninterrupted_run(demo_scene,
+                                                   resume_reference, tmp_path):
+    """The issue's run: a new Runner (as after kill -9 and --resume)
+    resumed from iter_2.pth logs the uninterrupted run's batches, lrs and
+    losses of iterations 3-6 bit for bit and ends with its tensors."""
+    ref, ref_work = resume_reference['records'], resume_reference['work']
+    assert [r['iter'] for r in ref] == list(range(1, RESUME_ITERS + 1))
+    assert [r['epochs'][0] for r in ref] == [0, 0, 0, 1, 1, 1]
+    assert len({r['action_centers'] for r in ref}) == RESUME_ITERS
+    assert len({r['losses']['loss_risk'] for r in ref}) == RESUME_ITERS
+    work = tmp_path / 'resumed'
+    resumed = _train_here(resume_reference['config'], work,
+                          _resume_options(demo_scene), ref_work / 'iter_2.pth')
+    assert resumed == ref[2:]
+    last = f'iter_{RESUME_ITERS}.pth'
+    _assert_same_state(ref_work / last, work / last)
+    assert not (work / 'iter_0.pth').exists()  # a resumed run's is not new
+
+
+def test_resume_from_the_initial_checkpoint_with_two_workers(
+        demo_scene, resume_reference, tmp_path):
+    """iter_0.pth holds the state right before iteration 1: resumed from it
+    with 2 data workers, the run is the whole uninterrupted 0-worker run
+    (the workers change nothing), bit for bit; after training
+    last_checkpoint names the last checkpoint."""
+    ref_work = resume_reference['work']
+    initial = torch.load(
+        str(ref_work / 'iter_0.pth'), map_location='cpu', weights_only=False)
+    assert (initial['meta']['epoch'], initial['meta']['iter']) == (0, 0)
+    assert initial['optimizer']['state'] == {}  # before the first step
+    last = f'iter_{RESUME_ITERS}.pth'
+    assert (ref_work / 'last_checkpoint').read_text().strip() == str(ref_work /
+                                                                     last)
+    work = tmp_path / 'resumed'
+    resumed = _train_here(resume_reference['config'], work,
+                          _resume_options(demo_scene, num_workers=2),
+                          ref_work / 'iter_0.pth')
+    assert resumed == resume_reference['records']
+    _assert_same_state(ref_work / last, work / last)
+
+
+@pytest.mark.skipif(
+    torch.cuda.is_available(), reason='checks the CPU (gloo) path')
+def test_resume_with_two_gloo_processes(demo_scene, resume_config, tmp_path):
+    """2 gloo processes: the run resumed from iter_2.pth logs, on both
+    ranks, the uninterrupted 2-process run's batches and losses bit for bit
+    and ends with its tensors."""
+    ref, resumed = tmp_path / 'ref', tmp_path / 'resumed'
+    opts = [
+        f'{k}={v}'
+        for k, v in _resume_options(demo_scene, **{
+            'train_dataloader.dataset.indices': 5
+        }).items()
+    ]
+    _run([
+        sys.executable, '-m', 'torch.distributed.run', '--nproc_per_node', '2',
+        '--master_port', '29733', 'tests/test_tools/_resume_driver.py',
+        resume_config,
+        str(ref),
+        str(resumed), '2', '--launcher', 'pytorch', '--cfg-options', *opts
+    ],
+         PROJECT_ROOT,
+         OMP_NUM_THREADS='1')
+    for name in ('batches.jsonl', 'batches.rank1.jsonl'):
+        records = _records(ref, name)
+        assert [r['iter'] for r in records] == list(range(1, 7))
+        assert _records(resumed, name) == records[2:]
+    # Each rank draws its own action noise for its own samples.
+    tokens = [
+        _records(ref, n)[0]['tokens'][0]
+        for n in ('batches.jsonl', 'batches.rank1.jsonl')
+    ]
+    assert tokens[0] != tokens[1]
+    _assert_same_state(ref / 'iter_6.pth', resumed / 'iter_6.pth')

@@ -13,12 +13,16 @@ default_hooks = dict(
     logger=dict(type='LoggerHook', interval=50),
     param_scheduler=dict(type='ParamSchedulerHook'),
     # Written to a temporary file and renamed: a kill during a save never
-    # leaves a truncated checkpoint behind.
+    # leaves a truncated checkpoint behind. save_initial: also epoch_0.pth
+    # (iter_0.pth by iteration), the model before iteration 1.
     checkpoint=dict(
-        type='CheckpointHook',
+        type='PaverCheckpointHook',
         interval=1,
+        save_initial=True,
         backend_args=dict(backend='paver_atomic_local')),
-    sampler_seed=dict(type='DistSamplerSeedHook'))
+    sampler_seed=dict(type='DistSamplerSeedHook'),
+    # The random state in every checkpoint, restored on resume.
+    random_state=dict(type='PaverRandomStateHook'))
 
 env_cfg = dict(
     cudnn_benchmark=False,
