@@ -28,3 +28,20 @@ def test_truncated_sweep_names_file_size_and_sample(tmp_path):
     assert str(path) in msg and '212 bytes' in msg and 'load_dim=5' in msg
     assert 'tok-1' in msg
     assert 'load_dim=5' in repr(loader)
+
+
+@pytest.mark.parametrize('cut', [7, 4, 1])
+def test_sweep_cut_by_bytes_or_a_float_names_file_size_and_sample(
+        tmp_path, cut):
+    """A sweep of 10 points cut by 7 bytes (no whole number of floats), by
+    4 bytes (one float) or by 1 byte: the message of every other size
+    error, naming the file, its size, the point size and the sample."""
+    path = tmp_path / 'cut.pcd.bin'
+    path.write_bytes(np.zeros(5 * 10, np.float32).tobytes()[:-cut])
+    loader = PaverLoadPointsFromFile(coord_type='LIDAR', load_dim=5, use_dim=5)
+    with pytest.raises(ValueError) as err:
+        loader.transform(_results(path))
+    assert str(err.value) == (
+        f'sample tok-1: {path}: {200 - cut} bytes is not a whole number of '
+        'points of load_dim=5 float32 values (20 bytes each); the file is '
+        'truncated or has another layout')

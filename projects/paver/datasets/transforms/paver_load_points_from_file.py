@@ -1,5 +1,6 @@
 """mmdet3d's ``LoadPointsFromFile`` with an error that names a bad file."""
 import numpy as np
+from mmengine.fileio import get
 
 from mmdet3d.datasets.transforms import LoadPointsFromFile
 from mmdet3d.registry import TRANSFORMS
@@ -10,8 +11,10 @@ class PaverLoadPointsFromFile(LoadPointsFromFile):
     """``LoadPointsFromFile`` that refuses a sweep whose size does not fit.
 
     A ``.bin`` sweep holds ``load_dim`` float32 values per point; a file
-    whose size is not a multiple of ``4 * load_dim`` bytes is truncated or
-    of another layout (numpy would report only "cannot reshape").
+    whose size is not a multiple of ``4 * load_dim`` bytes (a remainder of
+    whole floats or of a few bytes) is truncated or of another layout
+    (numpy would report only "cannot reshape" or "buffer size must be a
+    multiple of element size").
 
     Required Keys:
 
@@ -29,15 +32,28 @@ class PaverLoadPointsFromFile(LoadPointsFromFile):
             sample token when the results carry one.
     """
 
+    def _size_error(self, pts_filename: str, nbytes: int) -> ValueError:
+        return ValueError(
+            f'{pts_filename}: {nbytes} bytes is not a whole number of '
+            f'points of load_dim={self.load_dim} float32 values '
+            f'({4 * self.load_dim} bytes each); the file is truncated or '
+            'has another layout')
+
     def _load_points(self, pts_filename: str) -> np.ndarray:
+        if not pts_filename.endswith('.npy'):
+            # The size is checked on the bytes: np.frombuffer refuses a
+            # remainder of 1-3 bytes without naming the file.
+            try:
+                pts_bytes = get(pts_filename, backend_args=self.backend_args)
+            except ConnectionError:  # mmdet3d then reads the local file
+                pass
+            else:
+                if len(pts_bytes) % (4 * self.load_dim):
+                    raise self._size_error(pts_filename, len(pts_bytes))
+                return np.frombuffer(pts_bytes, dtype=np.float32)
         points = super()._load_points(pts_filename)
         if points.size % self.load_dim:
-            nbytes = points.size * points.itemsize
-            raise ValueError(
-                f'{pts_filename}: {nbytes} bytes is not a whole number of '
-                f'points of load_dim={self.load_dim} float32 values '
-                f'({4 * self.load_dim} bytes each); the file is truncated or '
-                'has another layout')
+            raise self._size_error(pts_filename, points.nbytes)
         return points
 
     def transform(self, results: dict) -> dict:
