@@ -33,8 +33,9 @@ IMG_HW, BEV, S, T = (64, 96), 20, 4, 3
 GRID = BEVGrid(
     BEVGrid.from_config(Config.fromfile(TINY_CFG)).point_cloud_range,
     (BEV, BEV))
-# Rendered size: 2.5 in per panel x 5.6 in at 80 dpi.
-FULL_SHAPE, TARGETS_ONLY_SHAPE = (448, 1000, 3), (448, 600, 3)
+# Rendered size: 2.5 in per panel x 5.6 in at 80 dpi, and the legend strip
+# under it (1 row of entries at 1000 px, 2 at 600 px).
+FULL_SHAPE, TARGETS_ONLY_SHAPE = (475, 1000, 3), (491, 600, 3)
 
 
 @pytest.fixture(scope='module')

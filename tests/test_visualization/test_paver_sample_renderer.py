@@ -17,8 +17,10 @@ BEV, S, T = 20, 4, 3
 GRID = BEVGrid(
     BEVGrid.build(Config.fromfile(TINY_CFG).bev_grid).point_cloud_range,
     (BEV, BEV))
-# Rendered size: 2.5 in per panel x 5.6 in at 80 dpi.
-FULL_SHAPE, TARGETS_ONLY_SHAPE = (448, 1000, 3), (448, 600, 3)
+# Rendered size: 2.5 in per panel x 5.6 in at 80 dpi (448 rows), and the
+# legend strip under it (1 row of entries at 1000 px, 2 at 600 px).
+PANELS_HEIGHT = 448
+FULL_SHAPE, TARGETS_ONLY_SHAPE = (475, 1000, 3), (491, 600, 3)
 
 
 def _gt(seed: int = 0, occupied: bool = True) -> dict:
@@ -75,7 +77,45 @@ def test_render_with_predictions_and_numpy():
         risk_logit=np.zeros((S, T), np.float32),
         unknown_logit=np.zeros((S, T), np.float32))
     img = render_paver_sample(gt, pred, GRID.to_dict(), dpi=40)
-    assert img.shape == (224, 500, 3)  # half the dpi, five panels
+    # Half the dpi, five panels; the legend's one row (as at 80 dpi, where
+    # the same 12.5 inches are 1000 px) 13 px high.
+    assert img.shape == (224 + 13, 500, 3)
     with pytest.raises(ValueError, match=r'\(20, 20\).*\(40, 40\)'):
         render_paver_sample(gt, pred, BEVGrid(GRID.point_cloud_range,
                                               (40, 40)))
+
+
+def _pred() -> dict:
+    g = torch.Generator().manual_seed(1)
+    return dict(
+        risk_score=torch.rand(S, T, generator=g),
+        unknown_score=torch.rand(S, T, generator=g))
+
+
+def test_legend_strip_under_unchanged_panels():
+    """The legend strip names every colour; the panels above it are the
+    pixels of the picture without it."""
+    from projects.paver.visualization import legend_entries
+    assert [h.get_label() for h in legend_entries()] == [
+        'Unknown (grey)', 'Free (white)', 'Occupied (black)',
+        'action corridor (cyan)', 'rollouts (blue)', 'ego (orange)'
+    ]
+    gt = _gt()
+    corridor_patch = np.array([255, 255, 255]) * 0.55 + np.array([0, 191, 217
+                                                                  ]) * 0.45
+    for pred, shape in ((None, TARGETS_ONLY_SHAPE), (_pred(), FULL_SHAPE)):
+        img = render_paver_sample(gt, pred, GRID)
+        bare = render_paver_sample(gt, pred, GRID, legend=False)
+        assert img.shape == shape and bare.shape == (
+            PANELS_HEIGHT, ) + shape[1:]
+        np.testing.assert_array_equal(img[:PANELS_HEIGHT], bare)
+        strip = img[PANELS_HEIGHT:]
+        # Patches: Unknown grey, Occupied black, the corridor's cyan tint.
+        for rgb in ((154, 154, 154), (17, 17, 17), corridor_patch):
+            assert _count(strip, rgb, 6) >= 40, rgb
+        # Lines and markers: rollouts blue, ego orange, the entry marker,
+        # the invalid entry's grey cross.
+        for rgb in ((48, 96, 255), (255, 165, 0), (204, 71, 120), (128, 128,
+                                                                   128)):
+            assert _count(strip, rgb, 12) >= 4, rgb
+        assert _count(strip, (0, 0, 0), 60) >= 200  # the labels' text

@@ -49,12 +49,29 @@ def test_real_frame_picture_and_stats(nuscenes_demo_dir, grid, tmp_path):
     # Every corridor cell lies ahead of the ego: LiDAR y > 0 there.
     rows = np.nonzero(mask)[0]
     assert stats['forward'] == 1.0 and rows.min() >= 50
-    img = cv2.imread(out)
-    assert img.shape == (960, 1200, 3
-                         )  # 15 x 12 inches at 80 dpi, camera beside
+    img = cv2.imread(out)[..., ::-1]  # RGB
+    # 15 x 12 inches at 80 dpi, camera beside; the legend's 2 rows under it.
+    assert img.shape == (960 + 43, 1200, 3)
     # The three evidence colours and the corridor tint are all in the picture.
-    colours = {tuple(c) for c in img.reshape(-1, 3)[::7]}
+    colours = {tuple(c) for c in img[:960].reshape(-1, 3)[::7]}
     assert {(154, 154, 154), (255, 255, 255), (17, 17, 17)} <= colours
+    # Without the legend: the same picture above the strip, pixel for pixel.
+    bare = str(tmp_path / 'bare.png')
+    render_target_sample(
+        results,
+        bare,
+        grid,
+        stats,
+        raw_boxes(info).get(results['token']),
+        camera=True,
+        legend=False)
+    np.testing.assert_array_equal(cv2.imread(bare)[..., ::-1], img[:960])
+    # The strip names the boxes (a thin magenta line, anti-aliased) and the
+    # queries' colours (filled markers).
+    strip = img[960:].reshape(-1, 3).astype(int)
+    for rgb, tol in (((191, 0, 191), 40), ((0, 255, 0), 12), ((255, 0, 0), 12),
+                     ((0, 0, 255), 12)):
+        assert (np.abs(strip - rgb).max(-1) <= tol).sum() >= 8, rgb
 
 
 def test_the_tool_on_the_real_frame(nuscenes_demo_dir, tmp_path):
@@ -73,5 +90,6 @@ def test_the_tool_on_the_real_frame(nuscenes_demo_dir, tmp_path):
                           cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     png, = glob.glob(str(tmp_path / '*_200.png'))
-    assert cv2.imread(png).shape == (960, 600, 3)  # 7.5 x 12 in, no camera
+    # 7.5 x 12 in, no camera; the legend's 3 rows under it.
+    assert cv2.imread(png).shape == (960 + 60, 600, 3)
     assert 'coverage' in proc.stdout and 'forward 100.0 %' in proc.stdout

@@ -7,14 +7,14 @@ registered.
 """
 from .audit_figures import save_audit_figures
 from .bev_drawing import (CORRIDOR_RGBA, EVIDENCE_COLOURS, ROLLOUT_COLOUR,
-                          draw_ego, draw_evidence, draw_rollouts,
-                          figure_to_rgb)
+                          add_legend_strip, draw_ego, draw_evidence,
+                          draw_rollouts, figure_to_rgb, legend_entries)
 from .paver_sample_renderer import SAMPLE_FIELDS, render_paver_sample
 from .target_renderer import box_corners, render_target_sample
 
 __all__ = [
     'EVIDENCE_COLOURS', 'CORRIDOR_RGBA', 'ROLLOUT_COLOUR', 'draw_evidence',
-    'draw_ego', 'draw_rollouts', 'figure_to_rgb', 'SAMPLE_FIELDS',
-    'render_paver_sample', 'box_corners', 'render_target_sample',
-    'save_audit_figures'
+    'draw_ego', 'draw_rollouts', 'figure_to_rgb', 'legend_entries',
+    'add_legend_strip', 'SAMPLE_FIELDS', 'render_paver_sample', 'box_corners',
+    'render_target_sample', 'save_audit_figures'
 ]

@@ -1,12 +1,13 @@
 """BEV drawing primitives on a matplotlib ``Axes`` (LiDAR frame, x right,
 y forward up), in the colour scheme every PAVER figure shares:
 UNKNOWN grey, FREE white, OCCUPIED black, corridor tinted cyan, rollouts
-blue from the ego origin, ego footprint orange.
+blue from the ego origin, ego footprint orange; and the legend strip that
+names them under a picture.
 
 Matplotlib is only imported inside the functions, so importing this module
 costs nothing in data workers.
 """
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -14,15 +15,19 @@ from ..structures import NOMINAL_LIDAR2EGO, BEVGrid
 from ..structures.bev_grid import GridLike
 
 __all__ = [
-    'EVIDENCE_COLOURS', 'CORRIDOR_RGBA', 'ROLLOUT_COLOUR', 'draw_evidence',
-    'draw_ego', 'draw_rollouts', 'figure_to_rgb'
+    'EVIDENCE_COLOURS', 'EVIDENCE_LEGEND', 'CORRIDOR_RGBA', 'ROLLOUT_COLOUR',
+    'EGO_COLOUR', 'draw_evidence', 'draw_ego', 'draw_rollouts',
+    'figure_to_rgb', 'legend_entries', 'add_legend_strip'
 ]
 
 #: Hex colours of UNKNOWN (0), FREE (1), OCCUPIED (2), indexed by the
 #: evidence code of :mod:`projects.paver.structures.conventions`.
 EVIDENCE_COLOURS = ('#9a9a9a', '#ffffff', '#111111')
+#: Legend labels of the evidence codes, in the order of EVIDENCE_COLOURS.
+EVIDENCE_LEGEND = ('Unknown (grey)', 'Free (white)', 'Occupied (black)')
 CORRIDOR_RGBA = (0.0, 0.75, 0.85, 0.45)
 ROLLOUT_COLOUR = '#3060ff'
+EGO_COLOUR = 'orange'
 # nuScenes ego (Renault Zoe) footprint in the ego frame, metres: rear bumper
 # 0.657 m behind the rear axle, 4.084 m x 1.73 m.
 _EGO_FOOTPRINT = np.array([[-0.657, -0.865], [3.427, -0.865], [3.427, 0.865],
@@ -95,7 +100,7 @@ def draw_ego(ax, lidar2ego: Optional[np.ndarray] = None) -> np.ndarray:
     ego2lidar = _ego_to_lidar(lidar2ego)
     n = len(_EGO_FOOTPRINT)
     foot = np.c_[_EGO_FOOTPRINT, np.zeros(n), np.ones(n)] @ ego2lidar.T
-    ax.plot(foot[:, 0], foot[:, 1], color='orange', lw=1.2)
+    ax.plot(foot[:, 0], foot[:, 1], color=EGO_COLOUR, lw=1.2)
     return ego2lidar[:2, 3]
 
 
@@ -118,3 +123,72 @@ def figure_to_rgb(fig) -> np.ndarray:
         fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
+
+
+def legend_entries(extra: Sequence = ()) -> list:
+    """Legend handles of the BEV drawing: the three evidence codes, the
+    corridor, the rollouts and the ego footprint, then ``extra`` (matplotlib
+    artists with a label, e.g. ``Line2D([], [], color='m', label=...)``)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    handles = [
+        Patch(facecolor=colour, edgecolor='0.3', lw=0.6, label=label)
+        for colour, label in zip(EVIDENCE_COLOURS, EVIDENCE_LEGEND)
+    ]
+    handles += [
+        Patch(
+            facecolor=CORRIDOR_RGBA,
+            edgecolor='0.3',
+            lw=0.6,
+            label='action corridor (cyan)'),
+        Line2D([], [], color=ROLLOUT_COLOUR, lw=1.2, label='rollouts (blue)'),
+        Line2D([], [], color=EGO_COLOUR, lw=1.2, label='ego (orange)')
+    ]
+    return handles + list(extra)
+
+
+def add_legend_strip(image: np.ndarray,
+                     handles: Sequence,
+                     dpi: float,
+                     fontsize: float = 8.0) -> np.ndarray:
+    """``image`` with a white strip below it that holds the legend of
+    ``handles`` (in as few rows as fit the image's width).
+
+    The picture above the strip is left as it is, pixel for pixel.
+
+    Args:
+        image (np.ndarray): (H, W, 3) uint8 RGB, e.g. of
+            :func:`figure_to_rgb`.
+        handles (Sequence): Labelled matplotlib artists
+            (:func:`legend_entries`).
+        dpi (float): The picture's resolution, for the text size.
+        fontsize (float): Legend font size, points.
+
+    Returns:
+        np.ndarray: (H + h, W, 3) uint8, the strip ``h`` pixels high.
+    """
+    from matplotlib.figure import Figure
+    width = image.shape[1]
+    row_in = 1.9 * fontsize / 72  # one legend row, inches
+    for rows in range(1, len(handles) + 1):  # the fewest rows that fit
+        ncol = -(-len(handles) // rows)
+        fig = Figure(figsize=(width / dpi, (rows + 0.6) * row_in), dpi=dpi)
+        legend = fig.legend(
+            handles=handles,
+            loc='center',
+            ncol=ncol,
+            frameon=False,
+            fontsize=fontsize,
+            handlelength=1.5,
+            columnspacing=1.2,
+            borderaxespad=0.2)
+        strip = figure_to_rgb(fig)
+        extent = legend.get_window_extent()
+        if extent.width <= width - 4:
+            break
+    strip = strip[:, :width]
+    if strip.shape[1] < width:  # dpi rounding: pad with white
+        pad = np.full((strip.shape[0], width - strip.shape[1], 3), 255,
+                      np.uint8)
+        strip = np.concatenate([strip, pad], 1)
+    return np.concatenate([image, strip], 0)

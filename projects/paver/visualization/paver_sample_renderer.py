@@ -5,7 +5,8 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 
 from ..structures.bev_grid import GridLike
-from .bev_drawing import draw_ego, draw_evidence, draw_rollouts, figure_to_rgb
+from .bev_drawing import (add_legend_strip, draw_ego, draw_evidence,
+                          draw_rollouts, figure_to_rgb, legend_entries)
 
 __all__ = ['SAMPLE_FIELDS', 'render_paver_sample']
 
@@ -38,7 +39,8 @@ def render_paver_sample(gt: Dict[str, np.ndarray],
                         bev_grid: GridLike,
                         lidar2ego: Optional[np.ndarray] = None,
                         title: str = '',
-                        dpi: int = 80) -> np.ndarray:
+                        dpi: int = 80,
+                        legend: bool = True) -> np.ndarray:
     """Draw one sample's evidence, corridor, targets and predictions.
 
     Panels (BEV, LiDAR frame, x right, y forward up; colours of
@@ -46,8 +48,9 @@ def render_paver_sample(gt: Dict[str, np.ndarray],
     black) with the corridor tinted cyan, every rollout and the ego
     footprint; then risk target, risk prediction, unknown target, unknown
     prediction at the action centres (colour 0..1, invalid entries as grey
-    crosses) over the faded map. Without ``pred`` the prediction panels are
-    left out.
+    crosses) over the faded map, with a colour bar of the 0..1 scale.
+    Without ``pred`` the prediction panels are left out. A legend strip
+    under the panels names every colour.
 
     Args:
         gt (dict): The :data:`SAMPLE_FIELDS` of one sample:
@@ -63,6 +66,9 @@ def render_paver_sample(gt: Dict[str, np.ndarray],
             and the rollout origin; nominal nuScenes mount when None.
         title (str): Figure title.
         dpi (int): Resolution (the figure is 2.5 x 5.6 inches per panel).
+        legend (bool): Add the legend strip
+            (:func:`.bev_drawing.add_legend_strip`); the panels above it are
+            the same pixels without it.
 
     Returns:
         np.ndarray: RGB image (H_img, W_img, 3) uint8.
@@ -101,10 +107,36 @@ def render_paver_sample(gt: Dict[str, np.ndarray],
     fig.subplots_adjust(
         left=0.05, right=0.93, bottom=0.06, top=0.86, wspace=0.12)
     if scatter is not None:
-        fig.colorbar(scatter, cax=fig.add_axes([0.945, 0.2, 0.012, 0.55]))
+        bar = fig.colorbar(
+            scatter, cax=fig.add_axes([0.945, 0.2, 0.012, 0.55]))
+        # Above the bar: beside it the narrow figure has no room.
+        bar.ax.set_title('risk /\nunknown\n(0-1)', fontsize=6)
+        bar.ax.tick_params(labelsize=6)
     if title:
         fig.suptitle(title, fontsize=9)
-    return figure_to_rgb(fig)
+    image = figure_to_rgb(fig)
+    if not legend:
+        return image
+    return add_legend_strip(image, legend_entries(_entry_legend()), dpi)
+
+
+def _entry_legend() -> list:
+    """Legend handles of the entry panels' markers."""
+    from matplotlib.lines import Line2D
+    return [
+        Line2D([], [],
+               ls='',
+               marker='o',
+               markersize=5,
+               color='#cc4778',
+               label='entry, coloured by the bar'),
+        Line2D([], [],
+               ls='',
+               marker='x',
+               markersize=5,
+               color='0.5',
+               label='invalid entry (grey x)')
+    ]
 
 
 def _panels(gt: Dict[str, np.ndarray],

@@ -7,7 +7,7 @@ tint), every rollout (thin lines from the ego origin), the K lateral queries
 of every state coloured by the entry's targets (red = risk, blue = unknown,
 green = free; grey crosses for out-of-range queries), the ego footprint and,
 when given, the annotated boxes (magenta outlines); optionally the front
-camera beside it.
+camera beside it; under it a legend that names each colour.
 """
 import os
 import os.path as osp
@@ -17,7 +17,8 @@ import numpy as np
 
 from ..structures import BEVGrid
 from ..structures.bev_grid import GridLike
-from .bev_drawing import draw_ego, draw_evidence, draw_rollouts
+from .bev_drawing import (add_legend_strip, draw_ego, draw_evidence,
+                          draw_rollouts, figure_to_rgb, legend_entries)
 
 __all__ = ['box_corners', 'render_target_sample']
 
@@ -37,7 +38,8 @@ def render_target_sample(results: dict,
                          bev_grid: GridLike,
                          shares: Mapping[str, float],
                          boxes: Optional[np.ndarray] = None,
-                         camera: bool = False) -> None:
+                         camera: bool = False,
+                         legend: bool = True) -> None:
     """Draw one sample whose target keys are filled and write a PNG.
 
     Args:
@@ -58,10 +60,14 @@ def render_target_sample(results: dict,
             outline.
         camera (bool): Put ``CAM_FRONT`` beside the BEV when its image file
             exists.
+        legend (bool): Add a legend strip under the picture that names
+            every colour (:func:`.bev_drawing.add_legend_strip`); the
+            picture above it is the same pixels without it.
     """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from PIL import Image
 
     grid = BEVGrid.build(bev_grid)
     emap = results['evidence_map']
@@ -114,6 +120,35 @@ def render_target_sample(results: dict,
         cax.imshow(front)
         cax.set_axis_off()
         cax.set_title('CAM_FRONT', fontsize=9)
-    os.makedirs(osp.dirname(osp.abspath(out_file)), exist_ok=True)
-    fig.savefig(out_file, dpi=80)
+    fig.set_dpi(80)
+    image = figure_to_rgb(fig)
     plt.close(fig)
+    if legend:
+        image = add_legend_strip(image, _legend(boxes is not None), 80)
+    os.makedirs(osp.dirname(osp.abspath(out_file)), exist_ok=True)
+    Image.fromarray(image).save(out_file)
+
+
+def _legend(boxes: bool) -> list:
+    """Legend handles of the picture: the BEV drawing's, the boxes when
+    drawn, the queries by their targets' colour."""
+    from matplotlib.lines import Line2D
+
+    def query(colour, label, marker='o'):
+        return Line2D([], [],
+                      ls='',
+                      marker=marker,
+                      markersize=5,
+                      color=colour,
+                      markeredgecolor='k' if marker == 'o' else colour,
+                      markeredgewidth=0.3,
+                      label=label)
+
+    extra = [Line2D([], [], color='m', lw=0.8, label='boxes (magenta)')
+             ] if boxes else []
+    return legend_entries(extra + [
+        query((0, 1, 0), 'query, free (green)'),
+        query((1, 0, 0), 'query, risk (red)'),
+        query((0, 0, 1), 'query, unknown (blue)'),
+        query('grey', 'query off the grid (grey x)', 'x')
+    ])
