@@ -1,0 +1,260 @@
+"""Checkpoint dynamics on chains written here, with the numbers worked out
+by hand.
+
+Downstream checkpoints are written as mmcv 1.x ``save_checkpoint`` writes
+them for hustvl/VAD and GenAD (``mmcv/runner/checkpoint.py``:
+``{'meta': {'mmcv_version', 'time', 'epoch', 'iter', 'CLASSES', ...},
+'state_dict': ..., 'optimizer': ...}``), with the ``module.`` prefix a
+wrapped model's state dict carries; the encoder keys are hustvl/VAD's
+(``VAD.py``: ``img_backbone``, ``img_neck``, ``pts_bbox_head``), which are
+PAVER's.
+"""
+import json
+import math
+import os.path as osp
+import subprocess
+import sys
+from collections import OrderedDict
+
+import pytest
+import torch
+
+from projects.paver.analysis.checkpoint_dynamics import (
+    CheckpointDynamicsError, analyse_chain, format_dynamics, is_buffer,
+    read_chain_entry)
+from projects.paver.transfer import EXPORT_FORMAT, TARGETS, expected_keys
+
+ROOT = osp.dirname(osp.dirname(osp.dirname(osp.abspath(__file__))))
+BB = 'img_backbone.'
+TR = 'pts_bbox_head.transformer.'
+
+
+def _t(*values):
+    return torch.tensor(values, dtype=torch.float32)
+
+
+def _reference():
+    """A small encoder touching every group, a BN buffer pair, the PAVER
+    head's mask token and a key that never transfers."""
+    return OrderedDict([
+        (BB + 'conv1.weight', _t(1., 2., 3., 4.).reshape(2, 2)),
+        (BB + 'bn1.running_mean', _t(0., 0.)),
+        (BB + 'bn1.num_batches_tracked', torch.tensor(0)),
+        (BB + 'layer1.0.conv1.weight', _t(1., 1., 1.)),
+        ('img_neck.lateral_convs.0.conv.weight', _t(1., 0., 0., 0.)),
+        ('pts_bbox_head.bev_embedding.weight', torch.ones(2, 2)),
+        ('pts_bbox_head.positional_encoding.row_embed.weight', _t(1., 1.)),
+        (TR + 'level_embeds', _t(3., 4.).reshape(1, 2)),
+        (TR + 'cams_embeds', torch.eye(2)),
+        (TR + 'can_bus_mlp.0.weight', _t(0., 5.)),
+        (TR + 'encoder.layers.0.ffns.0.weight', _t(1., 2.)),
+        (TR + 'encoder.layers.1.norms.0.weight', _t(2., 0.)),
+        ('paver_head.mask_token', _t(3., 4.).reshape(1, 2, 1, 1)),
+        ('paver_head.projector.weight', _t(7., 7.)),
+    ])
+
+
+def _perturbed():
+    sd = OrderedDict((k, v.clone()) for k, v in _reference().items())
+    sd[BB + 'conv1.weight'][1, 1] = 8.0  # backbone: one element +4
+    sd[BB + 'bn1.running_mean'] += 9.0  # a buffer: must not count
+    sd[BB + 'bn1.num_batches_tracked'] += 100
+    sd['img_neck.lateral_convs.0.conv.weight'] = _t(0., 1., 0., 0.)
+    sd['pts_bbox_head.bev_embedding.weight'] *= 2.0
+    sd[TR + 'can_bus_mlp.0.weight'] = _t(0., -5.)
+    sd[TR + 'encoder.layers.1.norms.0.weight'] = _t(2., 1.)
+    sd['paver_head.mask_token'] = _t(0., 5.).reshape(1, 2, 1, 1)
+    sd['paver_head.projector.weight'] = _t(-7., 0.)
+    return sd
+
+
+def _runner_ckpt(path, state_dict, epoch):
+    torch.save(
+        dict(meta=dict(epoch=epoch, iter=10 * epoch), state_dict=state_dict),
+        path)
+    return str(path)
+
+
+def _export(path, state_dict):
+    enc = OrderedDict(
+        (k, v) for k, v in state_dict.items() if not k.startswith('paver_'))
+    torch.save(
+        dict(
+            state_dict=enc, meta=dict(format=EXPORT_FORMAT,
+                                      target='vad-tiny')), path)
+    return str(path)
+
+
+def _mmcv1_downstream(path, state_dict, epoch=30):
+    meta = dict(
+        mmcv_version='1.4.0',
+        time='Sat Dec 19 01:00:00 2026',
+        epoch=epoch,
+        iter=epoch * 1759,
+        CLASSES=('car', 'truck'))
+    sd = OrderedDict(('module.' + k, v) for k, v in state_dict.items())
+    sd['module.pts_bbox_head.transformer.decoder.layers.0.w'] = _t(1., 2.)
+    sd['module.pts_bbox_head.ego_fut_decoder.weight'] = _t(3.)
+    optimizer = dict(state={}, param_groups=[dict(lr=2e-4, params=[0, 1])])
+    torch.save(dict(meta=meta, state_dict=sd, optimizer=optimizer), path)
+    return str(path)
+
+
+def _chain(tmp_path):
+    return [
+        _runner_ckpt(tmp_path / 'epoch_0.pth', _reference(), 0),
+        _runner_ckpt(tmp_path / 'epoch_1.pth', _perturbed(), 1),
+        _export(tmp_path / 'export.pth', _perturbed()),
+    ]
+
+
+def test_known_perturbations_exact(tmp_path):
+    report = analyse_chain(_chain(tmp_path), by_layer=True)
+    assert [c['kind'] for c in report['chain']] == ['paver', 'paver', 'export']
+    assert [c['parameters'] for c in report['chain']] == [10, 10, 10]
+    assert report['chain'][0]['buffers_left_out'] == 2
+    g = report['comparisons'][0]['groups']
+    exp = {
+        # group: (rel L2, cosine, unchanged, elements, changed, tensors)
+        'image_backbone':
+        (4 / math.sqrt(33), 49 / (9 * math.sqrt(33)), 6, 7, 1, 2),
+        'image_neck': (math.sqrt(2), 0.0, 2, 4, 1, 1),
+        'bev_queries': (1.0, 1.0, 0, 4, 1, 1),
+        'positional_encoding': (0.0, 1.0, 2, 2, 0, 1),
+        'embeddings': (10 / math.sqrt(52), 2 / 52, 7, 8, 1, 3),
+        'bev_encoder': (1 / 3, 9 / (3 * math.sqrt(10)), 3, 4, 1, 2),
+        'all':
+        (math.sqrt(123 / 101), 70 / math.sqrt(101 * 162), 20, 29, 5, 10),
+        'image_backbone.stem':
+        (4 / math.sqrt(30), 46 / math.sqrt(30 * 78), 3, 4, 1, 1),
+        'image_backbone.layer1': (0.0, 1.0, 3, 3, 0, 1),
+        'bev_encoder.layer0': (0.0, 1.0, 2, 2, 0, 1),
+        'bev_encoder.layer1': (0.5, 2 / math.sqrt(5), 1, 2, 1, 1),
+    }
+    assert list(g) == list(exp)
+    for group, (rel, cos, same, numel, changed, tensors) in exp.items():
+        row = g[group]
+        assert row['rel_l2'] == pytest.approx(rel, abs=1e-12), group
+        assert row['cosine'] == pytest.approx(cos, abs=1e-12), group
+        assert (row['unchanged'], row['elements'], row['tensors_changed'],
+                row['tensors']) == (same, numel, changed, tensors), group
+        assert row['unchanged_share'] == same / numel
+    # The export holds epoch_1's encoder: the same change against epoch_0.
+    assert report['comparisons'][1]['groups'] == g
+    # Mask token (3, 4) -> (0, 5): norms 5 and 5, cosine 20 / 25.
+    assert report['mask_token'] == [
+        dict(label='epoch_0', norm=5.0, cosine_to_first=1.0),
+        dict(label='epoch_1', norm=5.0, cosine_to_first=0.8)
+    ]
+
+
+def test_consecutive_pairs(tmp_path):
+    report = analyse_chain(_chain(tmp_path), pairs='consecutive')
+    first, second = report['comparisons']
+    assert (first['label'], first['reference']) == ('epoch_1', 'epoch_0')
+    assert (second['label'], second['reference']) == ('export', 'epoch_1')
+    for row in second['groups'].values():
+        assert row['rel_l2'] == 0.0 and row['cosine'] == pytest.approx(1.0)
+        assert row['unchanged_share'] == 1.0 and row['tensors_changed'] == 0
+    assert 'bev_encoder.layer0' not in second['groups']  # no --by-layer
+    assert 'epoch_1 vs epoch_0' in format_dynamics(report)
+
+
+def test_mmcv1_downstream_with_module_prefix(tmp_path):
+    encoder = OrderedDict((k, v) for k, v in _perturbed().items()
+                          if not k.startswith('paver_head'))
+    path = _mmcv1_downstream(tmp_path / 'epoch_30.pth', encoder)
+    entry = read_chain_entry(path)
+    assert entry.kind == 'encoder' and entry.mask_token is None
+    assert list(entry.params) == [k for k in encoder if not is_buffer(k)]
+    assert entry.num_buffers == 2
+    report = analyse_chain(
+        [_runner_ckpt(tmp_path / 'epoch_0.pth', _reference(), 0), path])
+    assert report['comparisons'][0]['groups']['all']['tensors_changed'] == 5
+
+
+def test_vad_tiny_has_252_parameters(tmp_path):
+    # VAD-Tiny's 411 transferred tensors, written as VAD's fine-tuned
+    # checkpoint (module. prefix, decoders beside): 252 parameters are
+    # compared, its 159 BN buffers left out.
+    shapes = expected_keys(TARGETS['vad-tiny'].spec)
+    assert len(shapes) == 411
+    assert sum(is_buffer(k) for k in shapes) == 159
+    # Each tensor one constant, stored as a stride-0 view (one element).
+    ref = OrderedDict()
+    for i, (k, shape) in enumerate(shapes.items()):
+        if not shape:  # num_batches_tracked
+            ref[k] = torch.tensor(i, dtype=torch.int64)
+            continue
+        ref[k] = torch.full((1, ) * len(shape), float(i % 7 + 1)).expand(shape)
+    moved = OrderedDict(ref)
+    key = next(
+        k for k in shapes
+        if k.startswith(TR + 'encoder.layers.2.') and k.endswith('bias'))
+    moved[key] = torch.zeros(shapes[key])
+    a = _mmcv1_downstream(tmp_path / 'a.pth', ref)
+    b = _mmcv1_downstream(tmp_path / 'b.pth', moved)
+    entry = read_chain_entry(a)
+    assert (len(entry.params), entry.num_buffers) == (252, 159)
+    assert entry.kind == 'encoder'
+    g = analyse_chain([a, b])['comparisons'][0]['groups']
+    assert (g['all']['tensors_changed'], g['all']['tensors']) == (1, 252)
+    assert g['bev_encoder']['rel_l2'] > 0 and g['image_backbone'][
+        'rel_l2'] == 0.0
+
+
+def test_error_encoder_does_not_match_the_first(tmp_path):
+    first = _runner_ckpt(tmp_path / 'epoch_0.pth', _reference(), 0)
+    no_neck = _perturbed()
+    del no_neck['img_neck.lateral_convs.0.conv.weight']
+    path = _runner_ckpt(tmp_path / 'no_neck.pth', no_neck, 1)
+    with pytest.raises(
+            CheckpointDynamicsError,
+            match=r'no_neck.pth: its encoder does not match the first '
+            r".*groups missing entirely: image_neck; 1 missing: "
+            r'img_neck.lateral_convs.0.conv.weight'):
+        analyse_chain([first, path])
+    other = _perturbed()
+    other[TR + 'encoder.layers.1.norms.0.weight'] = _t(1., 2., 3.)
+    path = _runner_ckpt(tmp_path / 'other.pth', other, 1)
+    with pytest.raises(
+            CheckpointDynamicsError,
+            match=r'other.pth: .*1 other shape: pts_bbox_head.transformer.'
+            r'encoder.layers.1.norms.0.weight \(3,\) \(first: \(2,\)\)'):
+        analyse_chain([first, path])
+
+
+def test_error_non_finite_and_no_encoder(tmp_path):
+    bad = _perturbed()
+    bad['pts_bbox_head.bev_embedding.weight'][0, 1] = float('nan')
+    path = _runner_ckpt(tmp_path / 'nan.pth', bad, 1)
+    with pytest.raises(
+            CheckpointDynamicsError,
+            match=r'nan.pth: non-finite encoder tensors: pts_bbox_head.'
+            r'bev_embedding.weight \(1 NaN, 0 inf of 4 values\)'):
+        read_chain_entry(path)
+    path = _runner_ckpt(tmp_path / 'head.pth',
+                        {'paver_head.mask_token': _t(1.)}, 1)
+    with pytest.raises(CheckpointDynamicsError, match='head.pth: no encoder'):
+        read_chain_entry(path)
+    with pytest.raises(CheckpointDynamicsError, match='at least two'):
+        analyse_chain([path])
+
+
+def test_tool_end_to_end(tmp_path):
+    out = tmp_path / 'out'
+    proc = subprocess.run([
+        sys.executable,
+        osp.join(ROOT, 'tools', 'analysis', 'checkpoint_dynamics.py'),
+        *_chain(tmp_path), '--by-layer', '--out',
+        str(out)
+    ],
+                          capture_output=True,
+                          text=True,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert 'epoch_1 vs epoch_0' in proc.stdout
+    assert 'image_neck' in proc.stdout and '1.4142' in proc.stdout
+    report = json.loads((out / 'checkpoint_dynamics.json').read_text())
+    assert report['comparisons'][1]['label'] == 'export'
+    assert osp.getsize(out / 'checkpoint_dynamics.png') > 1000
