@@ -177,7 +177,8 @@ def test_runners_on_the_demo(cfg, demo_scene, tmp_path):
         load_config(
             DEMO_CFG, {
                 'val_dataloader.dataset.data_root': demo_scene['root'] + '/',
-                'val_dataloader.dataset.ann_file': demo_scene['infos_val']
+                'val_dataloader.dataset.ann_file': demo_scene['infos_val'],
+                'val_dataloader.dataset.img_scale': 0.1
             }))
     tree = _on_grid(demo.to_dict(), cfg.bev_grid.to_dict())
     tree['model'] = cfg.model.to_dict()

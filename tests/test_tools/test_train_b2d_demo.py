@@ -4,8 +4,8 @@ tools/check_downstream.py against Bench2DriveZoo's UniAD-Tiny config, each
 tool's ``main`` in this process.
 
 The demo config is UniAD-Tiny's model (grid, backbone, FPN, encoder) on
-images scaled 0.25; the test trains on the clip's first frame (one
-iteration) and validates on 1 frame.
+images scaled 0.25; the test scales them 0.1, trains on the clip's first
+frame (one iteration) and validates on 1 frame.
 """
 import glob
 import math
@@ -39,6 +39,8 @@ def test_b2d_demo_trains_exports_checks(b2d_demo, tmp_path, capsys):  # noqa
         CONFIG, '--work-dir', work, '--cfg-options', *opts,
         'train_dataloader.dataset.indices=1',
         'val_dataloader.dataset.indices=1', 'custom_hooks=[]',
+        'train_dataloader.dataset.img_scale=0.1',
+        'val_dataloader.dataset.img_scale=0.1',
         'visualizer.name=paver_b2d_demo_test'
     ])
     log_file, = glob.glob(osp.join(work, '*', '*.log'))
@@ -67,8 +69,8 @@ def test_b2d_demo_trains_exports_checks(b2d_demo, tmp_path, capsys):  # noqa
     assert meta['contract']['point_cloud_range'] == [
         -51.2, -51.2, -5.0, 51.2, 51.2, 3.0
     ]
-    # The demo's one reduction (0.25 instead of the full 1600 x 900) is
-    # the only difference from Bench2DriveZoo's config.
+    # The image reduction (0.1 here, the demo's 0.25, instead of the full
+    # 1600 x 900) is the only difference from Bench2DriveZoo's config.
     assert meta['contract_check']['mismatched'] == [
         'img_scale', 'img_padded_size'
     ]
