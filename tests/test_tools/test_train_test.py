@@ -84,6 +84,12 @@ def test_train_then_test(demo_scene, tmp_path, capsys):
     state = torch.load(ckpt, map_location='cpu', weights_only=False)
     assert state['meta']['iter'] == 1
     assert any(k.startswith('paver_head.') for k in state['state_dict'])
+    # Training's checkpoints have the mode of a plain file in their folder.
+    plain = osp.join(work, 'plain')
+    open(plain, 'wb').close()
+    want = os.stat(plain).st_mode
+    for name in ('epoch_0.pth', 'epoch_1.pth', 'last_checkpoint'):
+        assert os.stat(osp.join(work, name)).st_mode == want, name
     # The end-of-epoch validation ran the metric.
     assert 'paver/risk_bce' in log
     test_work = str(tmp_path / 'test')
