@@ -5,7 +5,7 @@ part of it spent in the PAVER head (the head's forward + loss + backward on
 detached BEV features, timed on its own), the optimizer step and the peak
 memory, then prints a table and the ratio lines.
 
-CPU (issue 4, goal: head share <= 1 %)::
+CPU (goal: head share <= 1 %)::
 
     python tools/benchmark_step.py --iters 2
 

@@ -254,12 +254,10 @@ def test_demo_pseudo_lidar_reproduces_lidar_obstacles(demo_scene):
     within one cell (8-neighbourhood) of a pseudo-LiDAR OCCUPIED cell.
     Measured with the config's stride 8 on the tests' val split (two
     scenes of 2 keyframes, tests/conftest.py; printed by this test with
-    -s): 94.7 %. On the former single-scene demo: 95.4 % on 3 frames (per
-    frame 91-100 %), 92.3 % on 10 (stride 4: 95.8 % / 93.3 %); 72-90 % fell
-    in the very same cell. The misses are
-    geometry, not error: the LiDAR sits 0.3 m above the cameras and sees
-    the upper part of vehicles over nearer ones, and close beside the car
-    lies the gap between the side cameras' fields of view. One cell because
+    -s): 94.7 %. The misses are geometry, not error: the LiDAR sits 0.3 m
+    above the cameras and sees the upper part of vehicles over nearer ones,
+    and close beside the car lies the gap between the side cameras' fields
+    of view. One cell because
     the cameras are triggered up to 43 ms before the sweep (moving boxes
     shift by up to 0.3 m, one Tiny cell in x) and box faces seen at other
     angles end in neighbouring cells."""

@@ -3,7 +3,7 @@
 Runs only where CUDA is present (skipped with the reason elsewhere). The
 tolerances are provisional: mmcv's own op test compares its CUDA and PyTorch
 paths at atol 1e-3 / rtol 1e-2 in float32; they are to be replaced by the
-ones measured with ``tools/benchmark_step.py`` on a GPU (issue 12).
+ones measured with ``tools/benchmark_step.py`` on a GPU.
 """
 import copy
 
