@@ -49,6 +49,11 @@ torchvision_note() {
   echo "  and add --cfg-options model.img_backbone.init_cfg.checkpoint=/path/to/resnet50-0676ba61.pth"
   echo "  to tools/train.py (the demo config needs no ImageNet weights)."
 }
+# mmcv.ops.get_compiling_cuda_version() is "not available" in a CPU-only build.
+mmcv_cuda_ok() {
+  "$VENV/bin/python" -c 'import sys; from mmcv.ops import get_compiling_cuda_version as v
+sys.exit(v() == "not available")' >/dev/null 2>&1
+}
 imports_ok() {
   "$VENV/bin/python" -c 'import mmcv.ops, mmdet.models, mmdet3d.models, projects.paver' \
     >/dev/null 2>&1
@@ -68,29 +73,66 @@ PIP=("$VENV/bin/python" -m pip "${PIP_FLAGS[@]}")
 step 2 "torch 2.13.0 and mmengine 0.10.7"
 "${PIP[@]}" install -q -c "$CONSTRAINTS" torch mmengine numpy opencv-python
 if [[ "$GPU_SETUP" == 1 ]]; then
+  if ! "$VENV/bin/python" -c 'import torch, sys; sys.exit(torch.version.cuda is None)'; then
+    echo "FORCE_CUDA=1 needs the CUDA build of torch; $VENV has $("$VENV/bin/python" -c \
+      'import torch; print(torch.__version__)')." >&2
+    echo "  Replace it with PyPI's (without pip's config, whose find-links may hold the CPU" >&2
+    echo "  file), then run this again:" >&2
+    echo "  PIP_CONFIG_FILE=/dev/null $VENV/bin/python -m pip install --force-reinstall \\" >&2
+    echo "    --index-url https://pypi.org/simple torch==2.13.0" >&2
+    exit 1
+  fi
   echo "  GPU set-up: torchvision for the ImageNet backbone weights"
   "${PIP[@]}" install -q -c "$CONSTRAINTS" -r "$ROOT/requirements/gpu.txt"
 fi
 
 step 3 "mmcv 2.1.0 with its compiled ops"
+MMCV_CACHE=()
+if [[ "$GPU_SETUP" == 1 ]]; then
+  # pip's wheel cache keys a built mmcv by its sdist only, not by FORCE_CUDA or torch's
+  # build: the CPU set-up's wheel would be reused as it is, and a CUDA wheel cached here
+  # would be taken by a later CPU set-up (see requirements/constraints.txt).
+  MMCV_CACHE=(--no-cache-dir)
+  # Where torch's extension builder looks for nvcc: CUDA_HOME, nvcc on PATH, /usr/local/cuda.
+  nvcc_bin="${CUDA_HOME:+$CUDA_HOME/bin/nvcc}"
+  nvcc_bin="${nvcc_bin:-$(command -v nvcc || echo /usr/local/cuda/bin/nvcc)}"
+  if [[ ! -x "$nvcc_bin" ]] && ! mmcv_cuda_ok; then
+    echo "FORCE_CUDA=1 needs nvcc and the CUDA headers of torch's CUDA major version: set" >&2
+    echo "  CUDA_HOME to your toolkit, or take them from PyPI's cuda-toolkit wheels as" >&2
+    echo "  tools/check_cuda_build.sh does (README, GPU machines)." >&2
+    exit 1
+  fi
+  if "$VENV/bin/python" -c 'import mmcv.ops' >/dev/null 2>&1 && ! mmcv_cuda_ok; then
+    echo "  the installed mmcv was built without CUDA: removing it to build the CUDA ops"
+    "${PIP[@]}" uninstall -q -y mmcv
+  fi
+fi
 if "$VENV/bin/python" -c 'import mmcv.ops' >/dev/null 2>&1; then
   echo "  mmcv.ops already importable: $("$VENV/bin/python" -c 'import mmcv; print(mmcv.__version__)')"
 else
-  echo "  building from source unless pip's wheel cache holds it (first time: ~25 min on 2 cores)"
+  if [[ "$GPU_SETUP" == 1 ]]; then
+    echo "  building the C++ and CUDA ops from source for TORCH_CUDA_ARCH_LIST=${TORCH_CUDA_ARCH_LIST:-the GPUs at hand}"
+  else
+    echo "  building from source unless pip's wheel cache holds it (first time: ~15 min on 2 cores)"
+  fi
   # The build imports torch and pkg_resources from this venv, hence no build isolation.
   log="$VENV/mmcv-build.log"
-  MMCV_WITH_OPS=1 MAX_JOBS="${MAX_JOBS:-$(nproc)}" "${PIP[@]}" install -v \
+  MMCV_WITH_OPS=1 MAX_JOBS="${MAX_JOBS:-$(nproc)}" "${PIP[@]}" install -v "${MMCV_CACHE[@]}" \
     --no-build-isolation -c "$CONSTRAINTS" mmcv >"$log" 2>&1 &
   pid=$!
   while kill -0 "$pid" 2>/dev/null; do
-    done_files=$(grep -o '\[[0-9]*/[0-9]*\]' "$log" | tail -n 1 || true)
-    printf '\r  compiling C++ ops %-10s (log: %s)' "${done_files:-...}" "$log"
+    done_files=$(grep -o '\[[0-9]*/[0-9]*\]' "$log" 2>/dev/null | tail -n 1 || true)
+    printf '\r  compiling ops %-10s (log: %s)' "${done_files:-...}" "$log"
     sleep 10
   done
   if ! wait "$pid"; then
     echo; echo "mmcv build failed; last lines of $log:" >&2; tail -n 30 "$log" >&2; exit 1
   fi
   echo; echo "  mmcv built"
+fi
+if [[ "$GPU_SETUP" == 1 ]] && ! mmcv_cuda_ok; then
+  echo "FORCE_CUDA=1, but mmcv.ops holds no CUDA code (get_compiling_cuda_version)." >&2
+  exit 1
 fi
 
 step 4 "mmdet 3.3.0, mmdet3d 1.4.0 and their runtime dependencies"
