@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Proves without a GPU that the GPU set-up compiles: mmcv 2.1.0's CUDA ops built by
 # `FORCE_CUDA=1 bash tools/setup_env.sh` against PyPI's CUDA build of torch 2.13.0, with nvcc
-# and the CUDA headers taken from PyPI wheels. Not part of CI (it takes about an hour).
+# and the CUDA headers taken from PyPI wheels. Not part of CI (it takes one to two hours).
 #
 #   bash tools/check_cuda_build.sh                 # throw-away venv /tmp/paver-cuda-check
 #   PAVER_CUDA_CHECK_VENV=/path TORCH_CUDA_ARCH_LIST="8.0;9.0" bash tools/check_cuda_build.sh
@@ -18,8 +18,8 @@
 #     PAVER (MultiScaleDeformableAttnFunction) and mmdet3d's models import is among them;
 #     `import projects.paver.models`; the CPU test suite on this venv (the CUDA torch runs on
 #     the CPU). PAVER_CUDA_CHECK_TESTS=0 skips the tests.
-# Times on a 2-core machine without a GPU: downloads and installs about 3 minutes, the mmcv
-# compile for one architecture is the rest (see the README's "GPU machines").
+# Measured on a 2-core machine without a GPU (README, "GPU machines"): 100 minutes in all, of
+# which 16 for the downloads (about 6 GB in the venv) and 83 for the mmcv build for sm_90.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -32,7 +32,7 @@ PY="$VENV/bin/python"
 NSTEPS=3
 
 if [[ "${CI:-}" == true ]]; then
-  echo "tools/check_cuda_build.sh is not for CI (it compiles for about an hour)" >&2
+  echo "tools/check_cuda_build.sh is not for CI (it compiles for one to two hours)" >&2
   exit 1
 fi
 step() { printf '\033[1m[cuda-check %s/%s]\033[0m %s\n' "$1" "$NSTEPS" "$2"; }
@@ -132,6 +132,9 @@ import projects.paver.models  # noqa: F401
 
 built = set(open(sys.argv[1]).read().split())
 csrc = os.path.join(os.path.dirname(mmcv.ops.__file__), 'csrc')
+ALL_SOURCES = '\n'.join(
+    open(os.path.join(d, f), errors='replace').read() for d, _, names in os.walk(csrc)
+    for f in names if f.endswith(('.cu', '.cuh', '.cpp', '.h', '.hpp')))
 # mmcv.ops module -> its CUDA sources (under mmcv/ops/csrc) where the name alone does not
 # give them (default: common/cuda/<module>_cuda_kernel.cuh or _cuda.cuh,
 # pytorch/cuda/<module>_cuda.cu).
@@ -157,8 +160,12 @@ def ops_modules(mod, seen):
     """mmcv.ops modules that ``mod`` refers to, followed through mmcv.ops."""
     for value in vars(mod).values():
         try:
-            name = value.__name__ if isinstance(value, types.ModuleType) else getattr(
-                value, '__module__', None)
+            if isinstance(value, types.ModuleType):
+                name = value.__name__
+            elif isinstance(getattr(value, '__self__', None), type):
+                name = value.__self__.__module__  # op = SomeFunction.apply
+            else:
+                name = getattr(value, '__module__', None)
         except Exception:  # lazy or proxy objects
             continue
         if isinstance(name, str) and name.startswith('mmcv.ops.') and name not in seen:
@@ -187,14 +194,19 @@ for name in sorted(users):
     if short not in SOURCES or SOURCES[short]:
         if not files:
             sys.exit(f'{name}: no CUDA source known; add it to SOURCES in this script')
-    kernels = sorted({k for p in files for k in re.findall(
+    defined = sorted({k for p in files for k in re.findall(
         r'__global__\s+(?:static\s+)?void\s+(\w+)', open(p).read())})
+    # A kernel template that nothing launches is never instantiated, so it is in no
+    # binary: a kernel is expected when its name appears beyond its definition.
+    kernels = [k for k in defined if len(re.findall(rf'\b{k}\b', ALL_SOURCES)) > 1]
     if not kernels:
         continue
     absent = [k for k in kernels if k not in built]
+    unused = sorted(set(defined) - set(kernels))
     print(f'  {"MISSING" if absent else "ok":7} {short:24} ({users[name]}): '
           f'{len(kernels) - len(absent)}/{len(kernels)} kernels'
-          + (': ' + ' '.join(kernels) if short == 'multi_scale_deform_attn' else ''))
+          + (': ' + ' '.join(kernels) if short == 'multi_scale_deform_attn' else '')
+          + (f' (never launched in mmcv, not built: {" ".join(unused)})' if unused else ''))
     if absent:
         missing[short] = absent
 if missing:
