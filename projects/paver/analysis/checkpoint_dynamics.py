@@ -38,8 +38,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import torch
 
 from projects.paver.transfer import (ENCODER_LAYERS, PAVER_HEAD_PREFIX,
-                                     TARGETS, checkpoint_kind, group_of,
-                                     is_transferable, non_finite,
+                                     TARGETS, checkpoint_kind, compare,
+                                     group_of, is_transferable, non_finite,
                                      read_checkpoint)
 
 #: Suffixes of registered buffers (BatchNorm statistics): not parameters.
@@ -166,24 +166,26 @@ def read_chain_entry(path: str,
 
 def check_same_encoder(reference: ChainEntry, entry: ChainEntry) -> None:
     """Stop unless ``entry`` holds exactly the reference's encoder
-    parameters, key by key and shape by shape."""
-    ref = {k: tuple(v.shape) for k, v in reference.params.items()}
-    own = {k: tuple(v.shape) for k, v in entry.params.items()}
-    missing = [k for k in ref if k not in own]
-    extra = [k for k in own if k not in ref]
-    shapes = [
-        f'{k} {own[k]} (first: {ref[k]})' for k in ref
-        if k in own and own[k] != ref[k]
+    parameters, key by key and shape by shape (the transfer package's
+    :func:`compare`)."""
+    shapes = [{k: v.shape
+               for k, v in e.params.items()} for e in (entry, reference)]
+    problems = compare(*shapes)
+    missing = [k for k, _ in problems['missing']]
+    unexpected = [k for k, _ in problems['unexpected']]
+    other = [
+        f'{k} {own} (first: {ref})' for k, (own, ref) in problems['mismatched']
     ]
-    if not (missing or extra or shapes):
+    listed = (('missing', missing), ('not in the first', unexpected),
+              ('other shape', other))
+    if not any(keys for _, keys in listed):
         return
     parts = []
-    kept = set(SCHEMA_TO_GROUP[group_of(k)] for k in own)
+    kept = set(SCHEMA_TO_GROUP[group_of(k)] for k in entry.params)
     lost = sorted(set(SCHEMA_TO_GROUP[group_of(k)] for k in missing) - kept)
     if lost:
         parts.append(f'groups missing entirely: {", ".join(lost)}')
-    for what, keys in (('missing', missing), ('not in the first', extra),
-                       ('other shape', shapes)):
+    for what, keys in listed:
         if keys:
             more = f' (+{len(keys) - 5} more)' if len(keys) > 5 else ''
             parts.append(f'{len(keys)} {what}: {", ".join(keys[:5])}{more}')
