@@ -6,7 +6,8 @@ from mmengine.dist import is_main_process
 from mmengine.hooks import CheckpointHook
 
 from mmdet3d.registry import HOOKS
-from .paver_random_state_hook import get_random_state, set_random_state
+from .paver_random_state_hook import (get_random_state, is_resuming,
+                                      set_random_state)
 
 DATA_BATCH = Optional[Union[dict, tuple, list]]
 
@@ -40,9 +41,7 @@ class PaverCheckpointHook(CheckpointHook):
         self._resumed = False
 
     def after_load_checkpoint(self, runner, checkpoint: dict) -> None:
-        # mmengine keeps its resume flag private; with it set, a loaded
-        # checkpoint is a resume, else a weights-only load_from.
-        self._resumed = bool(getattr(runner, '_resume', False))
+        self._resumed = is_resuming(runner)
 
     def before_train_iter(self,
                           runner,

@@ -18,6 +18,17 @@ DATA_BATCH = Optional[Union[dict, tuple, list]]
 RANDOM_STATE_KEY = 'random_state'
 
 
+def is_resuming(runner) -> bool:
+    """Whether ``runner`` resumes a run (``resume=True``) rather than
+    loading weights only (``load_from``, a new run); mmengine keeps this
+    flag private."""
+    return bool(getattr(runner, '_resume', False))
+
+
+def _cuda_device_count() -> int:
+    return torch.cuda.device_count() if torch.cuda.is_available() else 0
+
+
 def get_random_state() -> dict:
     """This process's generators: Python's ``random``, numpy's global one,
     torch's CPU one and, once CUDA is in use, every CUDA device's.
@@ -66,7 +77,7 @@ def set_random_state(state: dict) -> None:
     torch.set_rng_state(state['torch'].cpu())
     cuda = state.get('cuda') or []
     if cuda:
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        count = _cuda_device_count()
         if len(cuda) != count:
             raise ValueError(
                 f'the random state holds {len(cuda)} CUDA generators, this '
@@ -163,10 +174,7 @@ class PaverRandomStateHook(Hook):
         checkpoint[RANDOM_STATE_KEY] = saved
 
     def after_load_checkpoint(self, runner, checkpoint: dict) -> None:
-        # mmengine keeps its resume flag private; with it set, a loaded
-        # checkpoint is a resume (load_or_resume), else a weights-only
-        # load_from, which starts a new run.
-        if not getattr(runner, '_resume', False):
+        if not is_resuming(runner):
             return
         saved = checkpoint.get(RANDOM_STATE_KEY)
         if saved is None:
@@ -188,7 +196,7 @@ class PaverRandomStateHook(Hook):
                 'not restored: the resumed run draws from the re-seeded '
                 'generators')
             return
-        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        count = _cuda_device_count()
         if state['cuda'] and len(state['cuda']) != count:
             runner.logger.warning(
                 'PaverRandomStateHook: the checkpoint holds the random state '
