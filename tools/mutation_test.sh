@@ -19,6 +19,10 @@
 # PAVER_MUTATION_ONLY=SURVIVORS.txt: rerun only an earlier run's survivors
 # (its survivors.txt) against the tests as they are now.
 set -euo pipefail
+# The whole script is one block, read before it runs: bash reads a script
+# as it goes, so an edit of this file during a run (writing tests while a
+# long run goes on) would otherwise run the rest of the edited text.
+{
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${PAVER_VENV:-$ROOT/.venv}"
 PY="$VENV/bin/python"
@@ -54,11 +58,15 @@ case "$MODULE" in
     SOURCES=($P/structures/bev_grid.py $P/structures/paver_targets.py
       $P/structures/carla_frames.py $P/structures/conventions.py)
     # Left out: the config-driven model builds (grid_follows_config).
-    TESTS=($T/test_structures/test_bev_grid.py
+    TESTS=($T/test_structures/test_carla_frames.py
+      $T/test_structures/test_bev_grid.py
       $T/test_structures/test_bev_grid_ops.py
       $T/test_structures/test_paver_targets.py
       $T/test_structures/test_package_imports.py
-      $TR/test_paver_load_b2d_points.py $TR/test_paver_action_targets.py)
+      $TR/test_paver_load_b2d_points.py $TR/test_paver_action_targets.py
+      $T/test_dataset_converters/test_b2d_converter.py
+      $T/test_datasets/test_paver_b2d_dataset.py
+      $T/test_visualization/test_bev_drawing.py)
     TIMEOUT=300 ;;
   evaluation)
     SOURCES=($P/evaluation/stats.py $P/evaluation/paver_metric.py)
@@ -186,3 +194,5 @@ fi
 "$PY" "$ROOT/tools/mutation/summary.py" "$DB" \
   --equivalent "$ROOT/tools/mutation/equivalent.md" \
   --survivors "$WORK/survivors.txt" | tee "$WORK/summary.txt"
+exit
+}
