@@ -57,6 +57,15 @@ def test_errors_name_sample_and_field():
 
 
 def test_device_argument():
-    out = stack_targets([_sample()], ('risk_target', ),
-                        device=torch.device('cpu'))
-    assert out['risk_target'].device.type == 'cpu'
+    """A device moves every stacked field there (the meta device stands in
+    for a GPU: a CPU-only machine can still tell it from the CPU); None
+    leaves them where the samples are."""
+    fields = ('risk_target', 'corridor_mask')
+    moved = stack_targets([_sample(), _sample(seed=1)],
+                          fields,
+                          device=torch.device('meta'))
+    assert [moved[f].device.type for f in fields] == ['meta', 'meta']
+    assert moved['risk_target'].shape == (2, 3, 4)
+    assert moved['corridor_mask'].dtype == TARGET_FIELDS['corridor_mask']
+    kept = stack_targets([_sample()], fields)
+    assert [kept[f].device.type for f in fields] == ['cpu', 'cpu']
