@@ -283,6 +283,11 @@ def test_speed_rules_raise_instead_of_clamping():
         sampler(_results(speed=-5.0))
     with pytest.raises(ValueError, match='80 m/s is outside'):
         sampler(_results(speed=80.0))
+    # The default bound is the documented 50 m/s (docs/configs.md), both
+    # ends closed: 50 is a speed, 50.5 is refused.
+    assert np.isfinite(sampler(_results(speed=50.0))['action_states']).all()
+    with pytest.raises(ValueError, match=r'50.5 m/s is outside \[0, 50\]'):
+        sampler(_results(speed=50.5))
     with pytest.raises(TypeError, match="'7.5'"):
         sampler(_results(speed='7.5'))
     assert np.isfinite(sampler(_results(speed=0.0))['action_states']).all()
