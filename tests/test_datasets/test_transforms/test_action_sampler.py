@@ -208,6 +208,16 @@ def test_noise_statistics():
     ]).reshape(-1, 2)
     assert np.abs(noise.mean(0)).max() < 0.03
     np.testing.assert_allclose(noise.std(0), [0.3, 0.04], rtol=0.1)
+    # Independent draws for a and w (2,400 pairs: |r| < 0.1 at far above
+    # 3 sigma), not one draw scaled twice (r = 1).
+    assert abs(np.corrcoef(noise.T)[0, 1]) < 0.1
+    # Zero noise is allowed (one scale or both) and gives the base controls.
+    quiet = ActionSampler(accel_noise=0.0, yaw_rate_noise=0.0, seed=1)
+    np.testing.assert_array_equal(_controls(quiet), base.astype(np.float32))
+    with pytest.raises(ValueError, match='noise scales must be >= 0'):
+        ActionSampler(accel_noise=-0.1)
+    with pytest.raises(ValueError, match='noise scales must be >= 0'):
+        ActionSampler(yaw_rate_noise=-0.01)
 
 
 def test_speed_and_lidar2ego_inputs():

@@ -99,6 +99,19 @@ def test_bad_arguments():
         PaverPseudoLidarFromDepth(stride=0)
     with pytest.raises(ValueError, match='min_depth'):
         PaverPseudoLidarFromDepth(min_depth=5.0, max_depth=1.0)
+    with pytest.raises(ValueError, match='min_depth'):
+        PaverPseudoLidarFromDepth(min_depth=-0.1)
+    # 0 is a valid minimum (a float 0.0 is then a depth, see below).
+    assert PaverPseudoLidarFromDepth(min_depth=0.0).min_depth == 0.0
+
+
+def test_defaults_are_the_documented_ones():
+    """Every 8th pixel, depths in [0.1, 80] m (the docstring's reasons),
+    z depth at integer pixels, maps at nuScenes' 900 x 1600."""
+    step = PaverPseudoLidarFromDepth()
+    assert (step.stride, step.min_depth, step.max_depth) == (8, 0.1, 80.0)
+    assert (step.pixel_center, step.depth_is_range) == (0.0, False)
+    assert step.image_size == (900, 1600) and step.depth_scale == 0.001
 
 
 def test_depth_path_rule():
@@ -187,6 +200,11 @@ def test_no_depth_gives_no_points_and_an_unknown_map(tmp_path):
     emap = LidarEvidenceTransform(BEVGrid(PCR,
                                           (100, 100)))(out)['evidence_map']
     assert emap.shape == (100, 100) and np.all(emap == UNKNOWN)
+    # No camera at all: an empty (0, 5) sweep as well, no counts.
+    none = PaverPseudoLidarFromDepth(as_lidar_points=False)(dict(images={}))
+    assert none['points'].shape == (0, 5)
+    assert none['points'].dtype == np.float32
+    assert none['pseudo_lidar_counts'] == {}
 
 
 def test_missing_file_camera_or_key(tmp_path):
