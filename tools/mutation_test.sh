@@ -78,12 +78,15 @@ case "$MODULE" in
   transfer)
     SOURCES=($P/transfer/encoder_keys.py $P/transfer/contract.py
       $P/transfer/export.py)
-    # Fast first: the key schema and contract tables, then the exports.
+    # Fast first: the key schema and contract tables, then the exports and
+    # the downstream-config reader (contract_from_mmcv1_config).
     TESTS=($T/test_transfer/test_spec_details.py
       $T/test_transfer/test_encoder_keys.py
       $T/test_transfer/test_contract.py $T/test_transfer/test_targets.py
       $T/test_transfer/test_export.py $T/test_transfer/test_inspection.py
-      $T/test_transfer/test_export_digests.py)
+      $T/test_transfer/test_export_digests.py
+      $T/test_transfer/test_downstream_check.py
+      $T/test_transfer/test_genad_target.py)
     TIMEOUT=600 ;;
   transforms)
     SOURCES=($P/datasets/transforms/*.py)

@@ -9,7 +9,7 @@ from projects.paver.transfer import TARGETS
 from projects.paver.transfer.contract import (BGR_STD1, CONTRACT_NAMES,
                                               IMAGENET_RGB, compare_contracts,
                                               contract_from_paver_config,
-                                              padded_size)
+                                              padded_size, soft_rows)
 from tests.test_transfer.test_export import ROOT
 
 # config -> (target, rows that differ from the target's downstream config)
@@ -56,6 +56,10 @@ def test_a_changed_row_is_named():
     # Config texts round floats; 1e-6 relative is the same number.
     close = dict(tiny, img_scale=0.4 + 1e-9)
     assert compare_contracts(close, tiny)['mismatched'] == []
+    # ... inside lists and tuples as well (a range written as 51.2000001).
+    pcr = [v * (1 + 1e-8) for v in tiny['point_cloud_range']]
+    assert compare_contracts(dict(tiny, point_cloud_range=tuple(pcr)),
+                             tiny)['mismatched'] == []
     unknown = dict(tiny, img_norm=None)
     assert compare_contracts(unknown, tiny) == dict(
         mismatched=[], unknown=['img_norm'])
@@ -90,3 +94,23 @@ def test_camera_order_follows_the_dataset_type():
         cfg = dict(train_dataloader=dict(dataset=dict(type=dataset_type)))
         got = contract_from_paver_config(cfg)['camera_order']
         assert got == (list(order) if order else None), dataset_type
+
+
+def test_soft_rows_read_both_layer_layouts():
+    """The encoder layer's cfg is a dict in VAD's configs and a list of
+    per-layer dicts in some others; the first layer's dropout is read."""
+    backbone = dict(frozen_stages=1, norm_eval=True)
+
+    def model(layers):
+        return dict(
+            img_backbone=backbone,
+            pts_bbox_head=dict(
+                transformer=dict(encoder=dict(transformerlayers=layers))))
+
+    want = dict(frozen_stages=1, norm_eval=True, ffn_dropout=0.1)
+    assert soft_rows(model(dict(ffn_dropout=0.1))) == want
+    assert soft_rows(model([dict(ffn_dropout=0.1),
+                            dict(ffn_dropout=0.3)])) == want
+    assert soft_rows(model([])) == dict(want, ffn_dropout=None)
+    assert soft_rows({}) == dict(
+        frozen_stages=None, norm_eval=None, ffn_dropout=None)

@@ -8,7 +8,8 @@ import torch
 from mmengine.config import Config
 
 from projects.paver.transfer import export_encoder
-from projects.paver.transfer.contract import DownstreamConfigError
+from projects.paver.transfer.contract import (DownstreamConfigError,
+                                              contract_from_mmcv1_config)
 from projects.paver.transfer.downstream_check import (check_downstream,
                                                       format_downstream_check,
                                                       load_mmcv1_config)
@@ -202,6 +203,11 @@ def test_unreadable_configs_get_a_clear_error(exports, tmp_path):
     with pytest.raises(
             DownstreamConfigError, match=r'no_model.py: no model dict'):
         check_downstream(exports['rgb'], str(no_model))
+    # The message names the config's first 12 top-level names, sorted.
+    names = [f'name_{i:02d}' for i in range(14)]
+    with pytest.raises(DownstreamConfigError) as no_model_dict:
+        contract_from_mmcv1_config(dict.fromkeys(names[::-1], 0), 'c.py')
+    assert str(no_model_dict.value).endswith(f'top-level names: {names[:12]}')
     broken = tmp_path / 'broken.py'
     broken.write_text('model = dict(\n  type="VAD",\n')
     with pytest.raises(

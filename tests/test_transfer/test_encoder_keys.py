@@ -161,6 +161,27 @@ def test_refusals_name_the_number():
     assert infer_spec({'img_backbone.conv1.weight': (64, 3, 7, 7)}) is None
 
 
+def test_bev_size_without_the_positional_encoding():
+    """Without row/col embeddings the BEV size is read from a square
+    bev_embedding ((H * W, C)); a non-square one cannot be read."""
+    square = TARGETS['vad-tiny'].spec  # 100 x 100
+    keys = {
+        k: s
+        for k, s in expected_keys(square).items()
+        if 'positional_encoding' not in k
+    }
+    assert keys['pts_bbox_head.bev_embedding.weight'] == (10000, 256)
+    got = infer_spec(keys)
+    assert got == square
+    wide = EncoderSpec(50, 40, 3, 1, (3, ))
+    keys = {
+        k: s
+        for k, s in expected_keys(wide).items()
+        if 'positional_encoding' not in k
+    }
+    assert infer_spec(keys) is None
+
+
 def test_spec_from_a_vad_style_config():
     """VAD's configs state bev_h/bev_w on the head (no bev_grid)."""
     layer = dict(

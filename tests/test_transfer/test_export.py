@@ -68,6 +68,20 @@ def _assert_builtin(value):
         assert value is None or type(value) in (bool, int, float, str), value
 
 
+def test_meta_values_are_copied_only_when_built_in():
+    """The export's meta copies a source value (epoch, iter, the
+    normalisation) only when it is None, bool, int, float or str or a
+    list/tuple of those (as a list); anything else becomes None, so the
+    meta reads back under weights_only."""
+    from projects.paver.transfer.export import _plain
+    for value in (None, True, 3, 2.5, 'x'):
+        assert _plain(value) is value
+    assert _plain((1, [2.0, 'a'], None)) == [1, [2.0, 'a'], None]
+    assert _plain(torch.tensor(3)) is None
+    assert _plain(dict(a=1)) is None
+    assert _plain([1, object()]) is None
+
+
 @pytest.mark.parametrize('target', ['vad-tiny', 'vad-base'])
 def test_export_has_exactly_spec_keys_and_reads_weights_only(
         target, sources, tmp_path, capsys):

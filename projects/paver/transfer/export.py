@@ -43,7 +43,8 @@ class CheckpointWriteError(ValueError):
 
 
 def _plain(value):
-    """``value`` if it is built from None/bool/int/float/str/list/dict."""
+    """``value`` if it is None, bool, int, float or str, a list of such
+    values if it is a list or tuple of them (nested), else None."""
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     if isinstance(value, (list, tuple)):
