@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from projects.paver.analysis.downstream.checkpoint_dynamics import (
-    CheckpointDynamicsError, analyse_chain, format_dynamics, is_buffer,
-    read_chain_entry)
+    CheckpointDynamicsError, analyse_chain, format_dynamics, groups_of,
+    is_buffer, read_chain_entry, write_dynamics)
 from projects.paver.transfer import EXPORT_FORMAT, TARGETS, expected_keys
 from tests.conftest import run_tool
 
@@ -256,6 +256,15 @@ def test_error_non_finite_and_no_encoder(tmp_path):
             match=r'nan.pth: non-finite encoder tensors: pts_bbox_head.'
             r'bev_embedding.weight \(1 NaN, 0 inf of 4 values\)'):
         read_chain_entry(path)
+    # Many bad tensors: the message names the first 10 (of 12).
+    many = OrderedDict(
+        (f'{TR}encoder.layers.{i}.ffns.0.weight', _t(float('inf')))
+        for i in range(12))
+    with pytest.raises(CheckpointDynamicsError) as named:
+        read_chain_entry(_runner_ckpt(tmp_path / 'inf.pth', many, 1))
+    assert str(named.value).count('(0 NaN, 1 inf of 1 values)') == 10
+    assert 'layers.9.' in str(named.value)
+    assert 'layers.10.' not in str(named.value)
     path = _runner_ckpt(tmp_path / 'head.pth',
                         {'paver_head.mask_token': _t(1.)}, 1)
     with pytest.raises(CheckpointDynamicsError, match='head.pth: no encoder'):
@@ -274,3 +283,39 @@ def test_tool_end_to_end(tmp_path):
     report = json.loads((out / 'checkpoint_dynamics.json').read_text())
     assert report['comparisons'][1]['label'] == 'export'
     assert osp.getsize(out / 'checkpoint_dynamics.png') > 1000
+
+
+def test_groups_of_a_key():
+    layer = TR + 'encoder.layers.2.ffns.0.layers.0.0.weight'
+    assert groups_of(layer) == ['bev_encoder', 'all']
+    assert groups_of(
+        layer, by_layer=True) == ['bev_encoder', 'all', 'bev_encoder.layer2']
+    assert groups_of(
+        BB + 'conv1.weight',
+        by_layer=True) == ['image_backbone', 'all', 'image_backbone.stem']
+    assert groups_of(BB + 'layer3.1.conv2.weight', by_layer=True)[-1] == \
+        'image_backbone.layer3'
+    assert groups_of('pts_bbox_head.motion_decoder.weight') == []
+
+
+@pytest.mark.parametrize('pairs, first, title',
+                         [('first', 'epoch_0', 'the first checkpoint'),
+                          ('consecutive', 'epoch_1', 'the checkpoint before')])
+def test_figure_positions_and_title(tmp_path, monkeypatch, pairs, first,
+                                    title):
+    """Against the first checkpoint the figure starts at the reference
+    itself (0 and 1); consecutive pairs start at the first comparison."""
+    import projects.paver.visualization.downstream_figures as figures
+    drawn = []
+    monkeypatch.setattr(
+        figures, 'save_dynamics_figure',
+        lambda positions, rel, cos, path, text: drawn.append(
+            (positions, rel, cos, text)) or path)
+    report = analyse_chain(_chain(tmp_path), pairs=pairs)
+    write_dynamics(report, str(tmp_path / 'out'))
+    (positions, rel, cos, text), = drawn
+    assert positions[0] == first and positions[-1] == 'export'
+    assert len(rel['all']) == len(cos['all']) == len(positions)
+    if pairs == 'first':
+        assert (rel['all'][0], cos['all'][0]) == (0.0, 1.0)
+    assert text == f'Encoder parameters (buffers left out); θ₀: {title}'

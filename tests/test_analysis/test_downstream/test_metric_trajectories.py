@@ -16,6 +16,7 @@ motion dict, ``print("{}:{}".format(k, v))`` of the planning dict, then
 ``print(dataset.evaluate(...))``).
 """
 import json
+import os.path as osp
 import pickle
 
 import numpy as np
@@ -26,10 +27,9 @@ from projects.paver.analysis.downstream.evaluator_metrics import (
     CheckpointMetrics, EvaluatorMetricsError, epoch_from_name,
     read_checkpoint_files, read_log_metrics, read_metric_csv,
     read_results_metrics, write_metric_csv)
-from projects.paver.analysis.downstream.trajectories import (MetricTable,
-                                                             format_structure,
-                                                             metric_structure,
-                                                             orientation)
+from projects.paver.analysis.downstream.trajectories import (
+    MetricTable, format_structure, metric_structure, orientation,
+    write_trajectories)
 from tests.conftest import load_tool
 
 #: Per-sample motion counts of 4 samples (the second has no valid future,
@@ -356,6 +356,12 @@ def test_structure_of_two_factors_and_independent_collision():
     for i in range(5):
         ev, cum = s['explained_variance'][i], s['cumulative'][i]
         assert f'PC{i + 1:<9} {100 * ev:8.2f} % {100 * cum:9.2f} %' in lines
+    # Loadings of the first 5 components (of 7), each metric signed by its
+    # orientation: + higher is better, - lower is better.
+    header = next(line for line in lines if line.startswith('metric '))
+    assert header.split()[1:] == [f'PC{i}' for i in range(1, 6)]
+    assert any(line.startswith('+pts_bbox_NuScenes/NDS ') for line in lines)
+    assert any(line.startswith('-plan_L2_avg ') for line in lines)
 
 
 def test_structure_lists_what_is_missing():
@@ -382,6 +388,11 @@ def test_structure_lists_what_is_missing():
             ]),
             collision=None)
     assert orientation('speed', higher_better=['speed']) == 1
+    # Two complete checkpoints are the fewest that have a structure.
+    one = MetricTable.from_checkpoints(
+        rows[:1] + [CheckpointMetrics('exp9', 0, {'plan_L2_avg': 1.0})])
+    with pytest.raises(ValueError, match='only 1 checkpoints have all of'):
+        metric_structure(one, ['plan_L2_avg', 'EPA_car'], collision=None)
     assert orientation('pts_bbox_NuScenes/car_trans_err') == -1
 
 
@@ -416,3 +427,49 @@ def test_tool_writes_table_figures_and_json(tmp_path, capsys):
     assert len(saved['rows']) == 10 and sorted(
         saved['left_out']) == ['vad@3', 'vad@5']
     assert saved['collision']['metric'] == COLLISION
+
+
+def test_trajectories_figure_labels_and_files(tmp_path, monkeypatch):
+    """With a structure each panel says which way is better (from the
+    structure's orientation) and the structure files are written; without
+    one (too few complete checkpoints) only the trajectories are drawn."""
+    import projects.paver.visualization.downstream_figures as figures
+    drawn = []
+    draw = figures.save_metric_trajectories
+    monkeypatch.setattr(
+        figures, 'save_metric_trajectories',
+        lambda series, labels, path: drawn.append(labels) or draw(
+            series, labels, path))
+    table = _factor_table(experiments=2, epochs=3)
+    metrics = ['pts_bbox_NuScenes/NDS', 'plan_L2_avg']
+    structure = metric_structure(table, metrics, collision=None)
+    paths = write_trajectories(table, structure, str(tmp_path / 'with'))
+    assert [osp.basename(p) for p in paths] == [
+        'metric_trajectories.png', 'metric_structure.json',
+        'metric_structure.png'
+    ]
+    assert drawn.pop() == {
+        'pts_bbox_NuScenes/NDS': 'higher is better',
+        'plan_L2_avg': 'lower is better'
+    }
+    out = tmp_path / 'without'
+    paths = write_trajectories(table, None, str(out), ['EPA_car'])
+    assert paths == [str(out / 'metric_trajectories.png')]
+    assert sorted(p.name for p in out.iterdir()) == ['metric_trajectories.png']
+    assert drawn.pop() == {}
+
+
+def test_metric_constant_within_every_experiment_is_refused():
+    """A metric that differs between experiments but never within one has
+    nothing left once the series means are removed."""
+    rows = [
+        CheckpointMetrics(e, n, {
+            'plan_L2_avg': float(n + 3 * k),
+            'EPA_car': float(k)
+        }) for k, e in enumerate(('a', 'b')) for n in range(3)
+    ]
+    with pytest.raises(
+            ValueError, match=r"\['EPA_car'\] do not change within any"):
+        metric_structure(
+            MetricTable.from_checkpoints(rows), ['plan_L2_avg', 'EPA_car'],
+            collision=None)

@@ -110,9 +110,16 @@ def test_vad_average_and_tails_exact(tmp_path):
     # Box collision 0.5 on the sample of average 3.0 and on one of 0.2.
     cols = [0.0] * 20
     cols[10], cols[0] = 0.5, 0.5
-    run = read_planning_run(_dump(tmp_path / 'r.pkl', _samples(box_cols=cols)))
+    samples = _samples(box_cols=cols)
+    samples[3]['plan_obj_col_2s'] = 0.25  # one occupancy collision
+    run = read_planning_run(_dump(tmp_path / 'r.pkl', samples))
     assert run.valid.sum() == 20 and run.valid.size == 21
     assert not run.valid[INVALID]
+    # Each array is its own metric, horizons in order.
+    np.testing.assert_allclose(run.l2[0], [0.1, 0.2, 0.3], rtol=1e-15)
+    np.testing.assert_array_equal(run.obj_col[3], [0.0, 0.25, 0.0])
+    assert run.obj_col.sum() == 0.25
+    np.testing.assert_array_equal(run.box_col[0], [0.5, 0.5, 0.5])
     avg = tails.vad_average(run)
     # 0.5 / 1 / 1.5 times the sum 26.0 of the averages, over 20 samples.
     assert avg['plan_L2_1s'] == pytest.approx(0.65, abs=1e-12)
@@ -138,6 +145,11 @@ def test_vad_average_and_tails_exact(tmp_path):
     assert rows['worst 25 %']['box_col'] == pytest.approx(0.1, abs=1e-12)
     assert rows['worst 10 %']['box_col'] == 0.0
     assert rows['all']['box_col'] == pytest.approx(0.05, abs=1e-12)
+    # The curve: 60 log-spaced shares from one sample's (5 %) to all.
+    q, means = tails.tail_curve(run)
+    assert q.shape == means.shape == (60, )
+    assert (q[0], q[-1]) == pytest.approx((5.0, 100.0))
+    assert (means[0], means[-1]) == pytest.approx((5.0, avg['avg']))
 
 
 def test_worst_count_rounds_up_exactly():
@@ -148,6 +160,7 @@ def test_worst_count_rounds_up_exactly():
     assert tails.worst_count(1, 20) == 1
     assert tails.worst_count(100, 20) == 20
     assert tails.worst_count(10, 0) == 0
+    assert tails.worst_count(50, 1) == 1
 
 
 def test_ties_keep_dataset_order(tmp_path):
@@ -364,3 +377,13 @@ def test_error_info_of_another_split(tmp_path):
         tails.analyse_runs([run], baseline=base, info=flags, num_samples=10)
     with pytest.raises(PlanningTailsError, match='needs the val info file'):
         tails.analyse_runs([run], baseline=base)
+
+
+def test_error_info_file_of_another_kind(tmp_path):
+    path = tmp_path / 'list.pkl'
+    with open(path, 'wb') as f:
+        pickle.dump([1, 2, 3], f, protocol=2)
+    with pytest.raises(
+            tails.PlanningTailsError,
+            match=r'list.pkl: not a val info file .* got list'):
+        tails.read_sample_index(str(path))

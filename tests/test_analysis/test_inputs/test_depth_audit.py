@@ -8,10 +8,12 @@ mm) at those pixels, 0 (no depth) at a tenth of them, and the sweep also
 holds points beyond the 80 m valid range. The audit must then give AbsRel
 0.1, SILog 0 and delta1 1 up to the millimetre rounding, coverage 0.9.
 """
+import io
 import json
 import os
 import os.path as osp
 import pickle
+import sys
 
 import cv2
 import numpy as np
@@ -114,12 +116,12 @@ def test_metric_definitions_by_hand():
     assert exact['silog'] == pytest.approx(0.0, abs=1e-5)
     assert exact['rmse'] == pytest.approx(np.sqrt(np.mean((0.1 * gt)**2)))
     assert exact['delta1'] == 1.0
-    # 1.5 and 1 / 1.5 are within 1.25^2 = 1.5625, 2 is not within
-    # 1.25^3 = 1.953.
-    pred = np.array([1.5, 2 / 1.5, 8.0, 10.0])
+    # 1.5 and 1 / 1.5 are within 1.25^2 = 1.5625, 1.8 only within
+    # 1.25^3 = 1.953, 2.5 within none.
+    pred = np.array([1.5, 2 / 1.5, 7.2, 25.0])
     m = audit.metrics_from_sums(audit.depth_statistics(pred, gt))
-    assert (m['delta1'], m['delta2'], m['delta3']) == (0.25, 0.75, 0.75)
-    assert m['abs_rel'] == pytest.approx((0.5 + 1 / 3 + 1.0 + 0.0) / 4)
+    assert (m['delta1'], m['delta2'], m['delta3']) == (0.0, 0.5, 0.75)
+    assert m['abs_rel'] == pytest.approx((0.5 + 1 / 3 + 0.8 + 1.5) / 4)
     g = np.log(pred / gt)
     assert m['silog'] == pytest.approx(100 * np.sqrt(np.var(g)))
     assert np.isnan(audit.metrics_from_sums(np.zeros(8))['abs_rel'])
@@ -141,6 +143,11 @@ def test_projection_keeps_the_nearest_point_per_pixel():
     _, _, rng = audit.project_lidar_depth(
         cam @ FORWARD.T, lidar2cam, K, (H, W), depth_is_range=True)
     assert rng[1] == pytest.approx(np.linalg.norm(cam[1]))
+    # Pixel-centre sampling: image point (10.5, 20.5) is pixel (10, 20).
+    centre = np.linalg.inv(K) @ np.array([10.5, 20.5, 1.0]) * 6.0
+    rows, cols, _ = audit.project_lidar_depth(
+        centre[None] @ FORWARD.T, lidar2cam, K, (H, W), pixel_center=0.5)
+    assert (rows.tolist(), cols.tolist()) == ([20], [10])
 
 
 def test_depth_times_1_1_gives_abs_rel_0_1(tiny_frames):
@@ -282,12 +289,34 @@ def test_distance_bins_are_the_documented_ones():
                                    40.0, 50.0, 60.0, 70.0, 80.0)
 
 
-def test_table_rows_and_progress(tiny_frames, capsys):
+class _Live(io.StringIO):
+    """A stdout that records the text written up to each flush."""
+
+    def __init__(self):
+        super().__init__()
+        self.flushed, self._seen = [], 0
+
+    def flush(self):
+        text = self.getvalue()
+        if len(text) > self._seen:
+            self.flushed.append(text[self._seen:])
+            self._seen = len(text)
+
+
+def test_table_rows_and_progress(tiny_frames, capsys, monkeypatch):
+    live = _Live()
+    monkeypatch.setattr(sys, 'stdout', live)
     report = audit.run_depth_audit(
         _config(tiny_frames), num_bootstrap=20, log_every=1)
-    assert capsys.readouterr().out.splitlines()[-2:] == [
+    monkeypatch.undo()
+    assert live.getvalue().splitlines()[-2:] == [
         '1 / 2 samples', '2 / 2 samples'
     ]
+    # Each progress line is flushed as it is printed (seen live in a pipe).
+    assert live.flushed[-2:] == ['1 / 2 samples\n', '2 / 2 samples\n']
+    # No progress lines unless asked for.
+    audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20)
+    assert ' samples' not in capsys.readouterr().out
     lines = audit.format_depth_audit(report).splitlines()
     for key in audit.METRICS:
         low, high = report[f'{key}_ci']
