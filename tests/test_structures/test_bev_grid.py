@@ -81,15 +81,42 @@ def test_build_compare_and_round_trip():
     grid.check_equal(BEVGrid(*VAD))  # equal: no error
 
 
-@pytest.mark.parametrize('pcr, hw, match', [
-    ([-15., -30., 15., 30.], (100, 100), '6 values|x_min, y_min, z_min'),
-    ([15., -30., -2., -15., 30., 2.], (100, 100), 'empty'),
-    ([-15., -30., -2., 15., 30., 2.], (0, 100), 'positive'),
-    ([-15., -30., -2., 15., 30., 2.], (100, 100.5), 'integers'),
-])
+@pytest.mark.parametrize(
+    'pcr, hw, match',
+    [
+        ([-15., -30., 15., 30.], (100, 100), '6 values|x_min, y_min, z_min'),
+        ([15., -30., -2., -15., 30., 2.], (100, 100), 'empty'),
+        # Each axis of zero extent alone (the others -1 to 1).
+        ([0., -1., -1., 0., 1., 1.], (4, 4), 'empty along an axis'),
+        ([-1., 0., -1., 1., 0., 1.], (4, 4), 'empty along an axis'),
+        ([-1., -1., 0., 1., 1., 0.], (4, 4), 'empty along an axis'),
+        ([-15., -30., -2., 15., 30., 2.], (0, 100), 'positive'),
+        ([-15., -30., -2., 15., 30., 2.], (100, 100.5), 'integers'),
+    ])
 def test_bad_grids_are_refused(pcr, hw, match):
     with pytest.raises(ValueError, match=match):
         BEVGrid(pcr, hw)
+
+
+def test_edge_grids_are_accepted():
+    """Each axis is compared with its own bounds only (a z range taller
+    than x and y is fine), and a single row or column is a grid."""
+    tall = BEVGrid([-1., -1., -5., 1., 1., 10.], (2, 2))
+    assert (tall.z_min, tall.z_max) == (-5.0, 10.0)
+    assert BEVGrid([-1., -1., -1., 1., 1., 1.], (1, 3)).bev_hw == (1, 3)
+    assert BEVGrid([-1., -1., -1., 1., 1., 1.], (3, 1)).bev_hw == (3, 1)
+
+
+def test_from_config_reads_the_top_level_bev_grid(tmp_path):
+    from mmengine.config import Config
+    cfg = dict(bev_grid=dict(point_cloud_range=VAD[0], bev_hw=VAD[1]))
+    assert BEVGrid.from_config(cfg) == BEVGrid(*VAD)
+    with pytest.raises(KeyError, match='config  has no top-level bev_grid'):
+        BEVGrid.from_config(dict(model=dict()))
+    path = tmp_path / 'some_config.py'
+    path.write_text('model = dict()\n')
+    with pytest.raises(KeyError, match=f'config {path} has no top-level'):
+        BEVGrid.from_config(Config.fromfile(str(path)))
 
 
 def test_build_refuses_other_dicts():
@@ -128,3 +155,6 @@ def test_forward_mask_is_ego_x_positive_at_the_cell_centres():
     ego_x = np.cos(yaw) * xs - np.sin(yaw) * ys + 0.5
     np.testing.assert_array_equal(grid.forward_mask(lidar2ego), ego_x > 0)
     assert 0 < (ego_x > 0).sum() < 36
+    # A centre exactly at ego x = 0 is not ahead.
+    row = BEVGrid([-1.5, -0.5, -1.0, 1.5, 0.5, 1.0], (1, 3))
+    assert row.forward_mask(np.eye(4)).tolist() == [[False, False, True]]
