@@ -39,14 +39,16 @@ case "$MODULE" in
   ops)
     SOURCES=($P/ops/ray_traversal.py $P/ops/evidence_map.py
       $P/ops/return_rules.py $P/ops/ground_estimate.py
-      $P/ops/action_rollout.py $P/ops/action_targets.py)
+      $P/ops/action_rollout.py $P/ops/action_targets.py
+      $P/ops/occ3d_grid.py)
     # The kernels run as Python (NUMBA_DISABLE_JIT=1): the same results
     # (the suite passes so), and no 20-40 s compile per mutant. Left out:
     # the real-sweep and 20,000-ray comparisons with the exact reference
     # (minutes without the JIT; the hand-built tie cases and the whole-map
     # stress comparison stay).
     export NUMBA_DISABLE_JIT=1
-    TESTS=($T/test_ops/test_evidence_map.py $T/test_ops/test_return_rules.py
+    TESTS=($T/test_ops/test_occ3d_grid.py
+      $T/test_ops/test_evidence_map.py $T/test_ops/test_return_rules.py
       $T/test_ops/test_evidence_map_ties.py $TR/test_paver_action_targets.py
       $TR/test_action_sampler.py
       $DS $T/test_ops/test_evidence_map.py::test_kernel_matches_reference_on_real_sweep
@@ -56,7 +58,8 @@ case "$MODULE" in
     TIMEOUT=240 ;;
   structures)
     SOURCES=($P/structures/bev_grid.py $P/structures/paver_targets.py
-      $P/structures/carla_frames.py $P/structures/conventions.py)
+      $P/structures/carla_frames.py $P/structures/conventions.py
+      $P/structures/occupancy.py)
     # Left out: the config-driven model builds (grid_follows_config).
     TESTS=($T/test_structures/test_carla_frames.py
       $T/test_structures/test_bev_grid.py
@@ -66,13 +69,17 @@ case "$MODULE" in
       $TR/test_paver_load_b2d_points.py $TR/test_paver_action_targets.py
       $T/test_dataset_converters/test_b2d_converter.py
       $T/test_datasets/test_paver_b2d_dataset.py
-      $T/test_visualization/test_bev_drawing.py)
+      $T/test_visualization/test_bev_drawing.py
+      $T/test_ops/test_occ3d_grid.py $TR/test_paver_load_occ3d_labels.py
+      $T/test_evaluation/test_paver_occ_metric.py)
     TIMEOUT=300 ;;
   evaluation)
-    SOURCES=($P/evaluation/stats.py $P/evaluation/paver_metric.py)
+    SOURCES=($P/evaluation/stats.py $P/evaluation/paver_metric.py
+      $P/evaluation/paver_occ_metric.py)
     # Left out: the two-process gloo run (its single-process twin stays).
     TESTS=($T/test_evaluation/test_eval_stats.py
       $T/test_evaluation/test_paver_metric.py
+      $T/test_evaluation/test_paver_occ_metric.py
       $DS $T/test_evaluation/test_paver_metric.py::test_metric_one_vs_two_gloo_processes)
     TIMEOUT=300 ;;
   transfer)
