@@ -71,6 +71,32 @@ def test_confusion_and_iou_helpers():
         np.array([True, True, True, False]), 3)
     np.testing.assert_array_equal(hist, [[1, 0, 0], [0, 1, 0], [0, 1, 0]])
     np.testing.assert_allclose(iou_from_confusion(hist), [1., 0.5, 0.])
+    # Labels from num_classes up are no class (Occ3D skips ids >= 18).
+    np.testing.assert_array_equal(
+        confusion(
+            np.array([0, 1]), np.array([3, 1]), np.array([True, True]), 3),
+        [[0, 0, 0], [0, 1, 0], [0, 0, 0]])
+
+
+def test_table_counts_ground_truth_and_the_constant_is_its_majority(
+        monkeypatch):
+    """The table's voxel column and the constant predictor follow the
+    ground truth (3 occupied, 1 free), not the prediction (all free)."""
+    import projects.paver.evaluation.paver_occ_metric as module
+    logged = []
+    monkeypatch.setattr(
+        module, 'print_log', lambda msg, logger=None: logged.append(msg))
+    out = _evaluate(
+        PaverOccMetric(target='evidence'),
+        [_sample([0, 0, 0, 0], [0, 1, 1, 1], [True] * 4)])
+    assert (out['iou_occupied_const'], out['iou_free_const']) == (0.75, 0.0)
+    assert (out['iou_free'], out['iou_occupied']) == (0.25, 0.0)
+    table, = logged
+    cells = [[c.strip() for c in line.split('|')[1:-1]]
+             for line in table.splitlines() if line.startswith('|')]
+    assert cells[1:3] == [['free', '1', '0.2500', '0.0000'],
+                          ['occupied', '3', '0.0000', '0.7500']]
+    assert table.endswith('constant predictor: always occupied')
 
 
 def test_no_voxels_and_bad_inputs():
