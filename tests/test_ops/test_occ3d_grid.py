@@ -5,7 +5,8 @@ import pytest
 
 from projects.paver.ops.occ3d_grid import gather_columns, occ3d_columns
 from projects.paver.structures import NOMINAL_LIDAR2EGO, BEVGrid
-from projects.paver.structures.occupancy import OCC3D_IGNORE, OCC3D_SHAPE
+from projects.paver.structures.occupancy import (OCC3D_IGNORE, OCC3D_RANGE,
+                                                 OCC3D_SHAPE, OCC3D_VOXEL)
 
 # 3 columns of 0.4 m (centres x = -0.3, 0.1, 0.5) by 2 rows of 0.3 m
 # (centres y = -0.15, 0.15): no centre on a voxel boundary.
@@ -71,3 +72,41 @@ def test_bad_lidar2ego_is_refused():
         occ3d_columns(SMALL, np.eye(3))
     with pytest.raises(ValueError, match='finite'):
         occ3d_columns(SMALL, np.full((4, 4), np.nan))
+
+
+def test_occ3d_range_is_its_shape_times_the_voxel():
+    """(-40, -40, -1) to (40, 40, 5.4): 200 x 200 x 16 voxels of 0.4 m."""
+    assert OCC3D_RANGE[:3] == (-40.0, -40.0, -1.0)
+    for axis in range(3):
+        assert OCC3D_RANGE[axis +
+                           3] == pytest.approx(OCC3D_RANGE[axis] +
+                                               OCC3D_SHAPE[axis] * OCC3D_VOXEL)
+
+
+def test_translation_moves_the_columns():
+    """A mount 0.94 m ahead and 0.6 m left (and 1.84 m up, which a column
+    ignores): i and j shift by those distances over 0.4 m."""
+    lidar2ego = np.eye(4)
+    lidar2ego[:3, 3] = (0.94, 0.6, 1.84)
+    i, j, inside = occ3d_columns(SMALL, lidar2ego)
+    # x: -0.3, 0.1, 0.5 + 0.94 -> 101.6, 102.6, 103.6 (+40, / 0.4).
+    np.testing.assert_array_equal(i, [[101, 102, 103]] * 2)
+    # y: -0.15, 0.15 + 0.6 -> 101.125, 101.875.
+    np.testing.assert_array_equal(j, [[101] * 3, [101] * 3])
+    lidar2ego[1, 3] = -0.6
+    _, j, _ = occ3d_columns(SMALL, lidar2ego)
+    # y: -0.15, 0.15 - 0.6 -> 98.125, 98.875.
+    np.testing.assert_array_equal(j, [[98] * 3, [98] * 3])
+
+
+def test_first_and_last_columns_are_inside_their_neighbours_not():
+    """0.4 m cells from -40.4 to 40.4 m: the centres -40.2 and 40.2 fall in
+    columns -1 and 200 (outside, index 0), -39.8 and 39.8 in 0 and 199."""
+    grid = BEVGrid((-40.4, -40.4, -2., 40.4, 40.4, 2.), (202, 202))
+    i, j, inside = occ3d_columns(grid, np.eye(4))
+    assert inside.sum() == 200 * 200
+    assert not inside[[0, -1]].any() and not inside[:, [0, -1]].any()
+    assert inside[1:-1, 1:-1].all()
+    np.testing.assert_array_equal(i[1, [1, 200]], [0, 199])
+    np.testing.assert_array_equal(j[[1, 200], 1], [0, 199])
+    assert (i[~inside] == 0).all() and (j[~inside] == 0).all()
