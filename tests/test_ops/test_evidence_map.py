@@ -218,6 +218,10 @@ def test_slope_limited_envelope_hand_computed():
     low[0, 4] = 1.0
     g = slope_limited_envelope(low, 1.0, 0.1)
     np.testing.assert_allclose(g[0], [0.0, 0.1, 0.2, 0.3, 0.4])
+    # Only the backward pass carries a value from the last column left.
+    low = np.array([[np.inf, np.inf, 0.0]])
+    np.testing.assert_allclose(
+        slope_limited_envelope(low, 1.0, 0.1)[0], [0.2, 0.1, 0.0])
     low = np.full((3, 3), np.inf)
     low[1, 1] = -1.0
     g = slope_limited_envelope(low, 2.0, 0.5)
@@ -229,6 +233,11 @@ def test_slope_limited_envelope_hand_computed():
         np.array([3.0, 2.0, -9.0]), np.array([True, True, False]), 0.0, 0.0,
         1.0, 1, 2, 0.0)
     np.testing.assert_allclose(g, [[2.0, 2.0]])
+    # A return on the grid's lower x and y edges is in its first cell.
+    g = lowest_return_ground(
+        np.array([0.0]), np.array([0.0]), np.array([1.5]), np.array([True]),
+        0.0, 0.0, 1.0, 1, 2, 0.0)
+    np.testing.assert_allclose(g, [[1.5, 1.5]])
 
 
 def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
@@ -369,3 +378,5 @@ def test_ground_grid_covers_the_bev_range_plus_margin():
         BEVGrid((0., 0., 0., 0.1, 0.1, 1.), (2, 2)), 5.0, 0.0) == (1, 1)
     with pytest.raises(ValueError, match='cell'):
         ground_grid_shape(_grid((10, 10)), 0.0, 1.0)
+    with pytest.raises(ValueError, match='margin must be >= 0'):
+        ground_grid_shape(_grid((10, 10)), 1.0, -0.5)

@@ -56,6 +56,9 @@ def test_families_are_tiled_over_slots():
         fam, [[-1, 0], [-1, .1], [-1, .2], [1, 0], [1, .1], [1, .2]])
     tiled = tile_controls(fam, 8)
     np.testing.assert_array_equal(tiled[6:], fam[:2])
+    np.testing.assert_array_equal(tile_controls(fam, 1), fam[:1])
+    with pytest.raises(ValueError, match='num_slots must be >= 1, got 0'):
+        tile_controls(fam, 0)
     with pytest.raises(ValueError):
         control_families((), (0.0, ))
 
