@@ -46,6 +46,16 @@ def test_evidence_codes_are_those_of_the_method_page():
             for c in codes.values()] == [k.lower() for k in codes]
 
 
+def test_occ3d_ignore_label_is_the_method_pages():
+    """Cells outside Occ3D's range carry the label docs/method.md gives
+    (a user's own label files must use the same)."""
+    from projects.paver.structures.occupancy import OCC3D_IGNORE
+    with open(osp.join(PROJECT_ROOT, 'docs', 'method.md')) as f:
+        stated = re.findall(r'get label (\d+) and both masks False',
+                            ' '.join(f.read().split()))
+    assert stated == [str(OCC3D_IGNORE)] == ['255']
+
+
 def test_camera_orders_are_defined_once():
     """Bench2DriveZoo's order is VAD's with front-left and front-right
     swapped, and no other module of the package or the tools spells out a
