@@ -144,6 +144,15 @@ def test_known_perturbations_exact(tmp_path):
         dict(label='epoch_0', norm=5.0, cosine_to_first=1.0),
         dict(label='epoch_1', norm=5.0, cosine_to_first=0.8)
     ]
+    assert format_dynamics(report).endswith(
+        '\nmask token: epoch_0 norm 5.0000 cos 1.0000, '
+        'epoch_1 norm 5.0000 cos 0.8000')
+    # Without a PAVER head (two exports) there is no mask-token line.
+    exports = [
+        _export(tmp_path / f'e{i}.pth', sd)
+        for i, sd in enumerate((_reference(), _perturbed()))
+    ]
+    assert 'mask token' not in format_dynamics(analyse_chain(exports))
 
 
 def test_consecutive_pairs(tmp_path):
@@ -245,6 +254,15 @@ def test_error_encoder_does_not_match_the_first(tmp_path):
             match=r'other.pth: .*1 other shape: pts_bbox_head.transformer.'
             r'encoder.layers.1.norms.0.weight \(3,\) \(first: \(2,\)\)'):
         analyse_chain([first, path])
+    # Many keys: the first 5 are named and the rest counted.
+    extra = OrderedDict(_perturbed())
+    for i in range(7):
+        extra[f'{TR}encoder.layers.{i + 2}.ffns.0.weight'] = _t(1.)
+    path = _runner_ckpt(tmp_path / 'extra.pth', extra, 1)
+    with pytest.raises(CheckpointDynamicsError) as listed:
+        analyse_chain([first, path])
+    named = str(listed.value).split('7 not in the first: ')[1]
+    assert named.endswith(' (+2 more)') and named.count('ffns.0.weight') == 5
 
 
 def test_error_non_finite_and_no_encoder(tmp_path):

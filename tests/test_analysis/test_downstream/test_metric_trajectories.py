@@ -393,6 +393,16 @@ def test_structure_lists_what_is_missing():
         rows[:1] + [CheckpointMetrics('exp9', 0, {'plan_L2_avg': 1.0})])
     with pytest.raises(ValueError, match='only 1 checkpoints have all of'):
         metric_structure(one, ['plan_L2_avg', 'EPA_car'], collision=None)
+    two = MetricTable.from_checkpoints([
+        CheckpointMetrics('a', n, {
+            'plan_L2_avg': 1.0 + n,
+            'EPA_car': 0.5 - n
+        }) for n in range(2)
+    ])
+    s = metric_structure(two, ['plan_L2_avg', 'EPA_car'], collision=None)
+    assert s['rows'] == ['a@0', 'a@1']
+    # Both oriented series are the same line: one component explains all.
+    assert s['explained_variance'] == pytest.approx([1.0, 0.0], abs=1e-12)
     assert orientation('pts_bbox_NuScenes/car_trans_err') == -1
 
 
@@ -438,8 +448,8 @@ def test_trajectories_figure_labels_and_files(tmp_path, monkeypatch):
     draw = figures.save_metric_trajectories
     monkeypatch.setattr(
         figures, 'save_metric_trajectories',
-        lambda series, labels, path: drawn.append(labels) or draw(
-            series, labels, path))
+        lambda series, labels, path: drawn.append(
+            (list(series), labels)) or draw(series, labels, path))
     table = _factor_table(experiments=2, epochs=3)
     metrics = ['pts_bbox_NuScenes/NDS', 'plan_L2_avg']
     structure = metric_structure(table, metrics, collision=None)
@@ -448,15 +458,28 @@ def test_trajectories_figure_labels_and_files(tmp_path, monkeypatch):
         'metric_trajectories.png', 'metric_structure.json',
         'metric_structure.png'
     ]
-    assert drawn.pop() == {
+    # The structure's metrics, each saying which way is better.
+    assert drawn.pop() == (metrics, {
         'pts_bbox_NuScenes/NDS': 'higher is better',
         'plan_L2_avg': 'lower is better'
-    }
+    })
     out = tmp_path / 'without'
     paths = write_trajectories(table, None, str(out), ['EPA_car'])
     assert paths == [str(out / 'metric_trajectories.png')]
     assert sorted(p.name for p in out.iterdir()) == ['metric_trajectories.png']
-    assert drawn.pop() == {}
+    assert drawn.pop() == (['EPA_car'], {})
+    # No structure and no metrics named: every metric of the table.
+    write_trajectories(table, None, str(out))
+    assert drawn.pop() == (table.metrics, {})
+
+
+def test_one_experiment_and_epoch_twice_is_refused():
+    twice = [
+        CheckpointMetrics('a', 3, {'plan_L2_avg': v}, sources=[f'f{v}'])
+        for v in (1.0, 2.0)
+    ]
+    with pytest.raises(ValueError, match="experiment 'a' epoch 3 given twice"):
+        MetricTable.from_checkpoints(twice)
 
 
 def test_metric_constant_within_every_experiment_is_refused():

@@ -211,6 +211,10 @@ def test_depth_map_of_another_size_names_both(tiny_frames):
             audit.DepthAuditError,
             match=r'CAM_BACK_1.depth.png is 24 x 30 .* is 48 x 64'):
         audit.run_depth_audit(_config(tiny_frames, image_size=None))
+    # A uniform rescale of the image (half size) is read.
+    cv2.imwrite(path, np.full((24, 32), 5000, np.uint16))
+    half = audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20)
+    assert half['num_frames'] == 2 and half['num_pixels'] > 0
     # The config's image_size must be the images' own.
     with pytest.raises(
             audit.DepthAuditError, match=r'is 48 x 64 .* \(900, 1600\)'):
