@@ -143,6 +143,27 @@ def test_base_chain_is_resolved_like_mmcv(tmp_path):
     assert cfg['log_level'] == 'INFO' and '_base_' not in cfg
 
 
+def test_top_level_train_pipeline_is_read_without_data_train_pipeline(
+        tmp_path):
+    """A config whose data.train has no pipeline gives the same input rows
+    from its top-level train_pipeline."""
+    cfg = load_mmcv1_config(write_config(tmp_path))
+    full = contract_from_mmcv1_config(cfg)
+    del cfg['data']['train']['pipeline']
+    top = contract_from_mmcv1_config(cfg)
+    for row in ('img_norm', 'img_scale', 'img_padded_size'):
+        assert top[row] == full[row] is not None, row
+    # The transformer's own numbers, where they differ from the defaults.
+    transformer = cfg['model']['pts_bbox_head']['transformer']
+    transformer['use_can_bus'] = False
+    transformer['encoder']['num_points_in_pillar'] = 8
+    transformer['encoder']['pc_range'] = [-20, -40, -3, 20, 40, 3]
+    rows = contract_from_mmcv1_config(cfg)
+    assert rows['use_can_bus'] is False
+    assert rows['num_points_in_pillar'] == 8
+    assert rows['point_cloud_range'] == [-20.0, -40.0, -3.0, 20.0, 40.0, 3.0]
+
+
 def test_matching_pair_exits_0(exports, tmp_path):
     config = write_config(tmp_path)
     run = run_tool('check_downstream', exports['rgb'], config)

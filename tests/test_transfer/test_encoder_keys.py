@@ -180,6 +180,13 @@ def test_bev_size_without_the_positional_encoding():
         if 'positional_encoding' not in k
     }
     assert infer_spec(keys) is None
+    # Shapes without the backbone's layer3 state no depth: ResNet-50.
+    head_only = {
+        k: s
+        for k, s in expected_keys(square).items()
+        if not k.startswith('img_backbone.')
+    }
+    assert infer_spec(head_only).depth == 50
 
 
 def test_spec_from_a_vad_style_config():
@@ -200,6 +207,12 @@ def test_spec_from_a_vad_style_config():
             transformer=dict(
                 encoder=dict(num_layers=3, transformerlayers=layer))))
     assert spec_from_model_cfg(cfg) == TARGETS['vad-tiny'].spec
+    # Without feedforward_channels the FFN is twice the embedding, as in
+    # VAD's configs (_ffn_dim_ = 2 * _dim_); without a depth, ResNet-50.
+    del layer['feedforward_channels'], cfg['img_backbone']['depth']
+    cfg['pts_bbox_head']['embed_dims'] = 128
+    spec = spec_from_model_cfg(cfg)
+    assert (spec.embed_dims, spec.ffn_dims, spec.depth) == (128, 256, 50)
 
 
 def test_compare_kinds_and_orders():

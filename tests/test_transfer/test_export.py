@@ -68,6 +68,17 @@ def _assert_builtin(value):
         assert value is None or type(value) in (bool, int, float, str), value
 
 
+def test_assert_builtin_names_the_first_offending_value():
+    from projects.paver.transfer.export import ExportError, assert_builtin
+    assert_builtin(dict(a=[1, 2.0, None, 'x', True], b=dict(c=[])))
+    with pytest.raises(ExportError, match=r'meta\.a\[1\] is a torch\.Tensor'):
+        assert_builtin(dict(a=[1, torch.ones(1)]))
+    with pytest.raises(ExportError, match=r'meta\.b\.c is a builtins\.tuple'):
+        assert_builtin(dict(b=dict(c=(1, 2))))
+    with pytest.raises(ExportError, match=r'meta\[0\]: key 3 is not a str'):
+        assert_builtin([{3: 'x'}])
+
+
 def test_meta_values_are_copied_only_when_built_in():
     """The export's meta copies a source value (epoch, iter, the
     normalisation) only when it is None, bool, int, float or str or a
