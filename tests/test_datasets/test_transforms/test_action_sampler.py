@@ -306,6 +306,24 @@ def test_speed_rules_raise_instead_of_clamping():
     assert np.isfinite(sampler(_results(speed=0.0))['action_states']).all()
     with pytest.raises(ValueError, match='default_speed'):
         ActionSampler(default_speed=-1.0)
+    # 0 m/s is a valid fallback (standing still): the rollouts stay put.
+    still = ActionSampler(
+        num_slots=1,
+        test_mode=True,
+        default_speed=0.0,
+        accels=(0.0, ),
+        yaw_rates=(0.0, ))
+    centers = still(_results(speed=None))['action_centers']
+    np.testing.assert_allclose(
+        centers, centers[:, :1].repeat(6, 1), atol=1e-12)
+    moving = ActionSampler(
+        num_slots=1,
+        test_mode=True,
+        default_speed=1.0,
+        accels=(0.0, ),
+        yaw_rates=(0.0, ))
+    step = np.diff(moving(_results(speed=None))['action_centers'][0], axis=0)
+    np.testing.assert_allclose(np.hypot(*step.T), 0.5, rtol=1e-6)
 
 
 def test_a_single_step_motion_is_allowed():

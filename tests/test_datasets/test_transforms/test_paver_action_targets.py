@@ -114,6 +114,14 @@ def test_default_offsets_span_the_ego_width():
     np.testing.assert_allclose(t.lateral_offsets,
                                [-0.865, -0.4325, 0.0, 0.4325, 0.865])
     assert 'lateral_offsets' in repr(t) and 'bev_hw=(10, 10)' in repr(t)
+    # One query is the centre line, not the left edge linspace starts at.
+    one = PaverActionTargets(bev_grid=GRID, num_queries=1)
+    assert one.lateral_offsets == (0.0, )
+    for bad in ([], [0.0, float('nan')]):
+        with pytest.raises(ValueError, match='finite and non-empty'):
+            PaverActionTargets(bev_grid=GRID, lateral_offsets=bad)
+    with pytest.raises(ValueError, match='num_queries >= 1'):
+        PaverActionTargets(bev_grid=GRID, num_queries=0)
     with pytest.raises(TypeError, match='bev_grid'):
         PaverActionTargets()  # no default grid
     with pytest.raises(KeyError, match='evidence_map'):
