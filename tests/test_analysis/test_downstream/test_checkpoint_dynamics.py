@@ -144,6 +144,15 @@ def test_known_perturbations_exact(tmp_path):
         dict(label='epoch_0', norm=5.0, cosine_to_first=1.0),
         dict(label='epoch_1', norm=5.0, cosine_to_first=0.8)
     ]
+    # One line per checkpoint of the chain first: label, kind, counts.
+    lines = format_dynamics(report).splitlines()
+    assert [line.split()[:2] for line in lines[:3]] == [['epoch_0', 'paver'],
+                                                        ['epoch_1', 'paver'],
+                                                        ['export', 'export']]
+    assert lines[0].split()[2:] == [
+        '10', 'parameter', 'tensors', '(2', 'buffers', 'left', 'out)',
+        str(tmp_path / 'epoch_0.pth')
+    ]
     assert format_dynamics(report).endswith(
         '\nmask token: epoch_0 norm 5.0000 cos 1.0000, '
         'epoch_1 norm 5.0000 cos 0.8000')

@@ -388,6 +388,7 @@ def test_structure_lists_what_is_missing():
             ]),
             collision=None)
     assert orientation('speed', higher_better=['speed']) == 1
+    assert orientation('speed', lower_better=['speed']) == -1
     # Two complete checkpoints are the fewest that have a structure.
     one = MetricTable.from_checkpoints(
         rows[:1] + [CheckpointMetrics('exp9', 0, {'plan_L2_avg': 1.0})])
@@ -403,6 +404,17 @@ def test_structure_lists_what_is_missing():
     assert s['rows'] == ['a@0', 'a@1']
     # Both oriented series are the same line: one component explains all.
     assert s['explained_variance'] == pytest.approx([1.0, 0.0], abs=1e-12)
+    # Fewer checkpoints (3) than metrics (4): 3 components of 4 loadings.
+    names = ['plan_L2_avg', 'EPA_car', 'pts_bbox_NuScenes/NDS', 'ADE_car']
+    three = MetricTable.from_checkpoints([
+        CheckpointMetrics('a', n, {
+            m: float((n + 1) * (k + 1) + (n * k) % 3)
+            for k, m in enumerate(names)
+        }) for n in range(3)
+    ])
+    s = metric_structure(three, names, collision=None)
+    assert np.asarray(s['loadings']).shape == (3, 4)
+    assert len(s['eigenvalues']) == 3
     assert orientation('pts_bbox_NuScenes/car_trans_err') == -1
 
 

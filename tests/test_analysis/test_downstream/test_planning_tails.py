@@ -377,6 +377,9 @@ def test_error_info_of_another_split(tmp_path):
         tails.analyse_runs([run], baseline=base, info=flags, num_samples=10)
     with pytest.raises(PlanningTailsError, match='needs the val info file'):
         tails.analyse_runs([run], baseline=base)
+    # Without a baseline no info file is needed; 1000 resamples by default.
+    report = tails.analyse_runs([run])
+    assert report['num_bootstrap'] == 1000 and report['comparisons'] == []
 
 
 def test_error_info_file_of_another_kind(tmp_path):

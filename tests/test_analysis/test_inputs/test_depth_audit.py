@@ -43,7 +43,7 @@ def _cam2lidar(i):
     return yaw @ FORWARD
 
 
-def _write_sample(root, s, rng):
+def _write_sample(root, s, rng, scale=SCALE):
     """One sample: six images, depth maps and a sweep; returns its info."""
     cams, points = {}, []
     for i, cam in enumerate(VAD_CAMERA_ORDER):
@@ -51,7 +51,7 @@ def _write_sample(root, s, rng):
         rows, cols = rows.ravel(), cols.ravel()
         z = rng.uniform(2.0, 55.0, size=rows.size)
         depth = np.zeros((H, W), dtype=np.uint16)
-        depth[rows, cols] = np.round(SCALE * z * 1000).astype(np.uint16)
+        depth[rows, cols] = np.round(scale * z * 1000).astype(np.uint16)
         depth[rows[::10], cols[::10]] = 0  # no depth there: coverage 0.9
         name = f'{cam}_{s}'
         folder = osp.join(root, 'samples', cam)
@@ -82,16 +82,21 @@ def _write_sample(root, s, rng):
         cams=cams)
 
 
-@pytest.fixture
-def tiny_frames(tmp_path):
+def _make_frames(tmp_path, scale=SCALE):
+    """Two samples whose depth maps are ``scale`` times the LiDAR depth."""
     root = str(tmp_path / 'nus')
     for cam in VAD_CAMERA_ORDER + ('LIDAR_TOP', ):
         (tmp_path / 'nus' / 'samples' / cam).mkdir(parents=True)
     rng = np.random.default_rng(0)
-    infos = [_write_sample(root, s, rng) for s in range(2)]
+    infos = [_write_sample(root, s, rng, scale) for s in range(2)]
     with open(osp.join(root, 'infos.pkl'), 'wb') as f:
         pickle.dump(dict(infos=infos, metadata=dict(version='tiny')), f)
     return root
+
+
+@pytest.fixture
+def tiny_frames(tmp_path):
+    return _make_frames(tmp_path)
 
 
 def _options(root, image_size=(H, W)):
@@ -117,11 +122,16 @@ def test_metric_definitions_by_hand():
     assert exact['rmse'] == pytest.approx(np.sqrt(np.mean((0.1 * gt)**2)))
     assert exact['delta1'] == 1.0
     # 1.5 and 1 / 1.5 are within 1.25^2 = 1.5625, 1.8 only within
-    # 1.25^3 = 1.953, 2.5 within none.
-    pred = np.array([1.5, 2 / 1.5, 7.2, 25.0])
+    # 1.25^3 = 1.953, 2.2 within none (though within 1.25^4).
+    pred = np.array([1.5, 2 / 1.5, 7.2, 22.0])
     m = audit.metrics_from_sums(audit.depth_statistics(pred, gt))
     assert (m['delta1'], m['delta2'], m['delta3']) == (0.0, 0.5, 0.75)
-    assert m['abs_rel'] == pytest.approx((0.5 + 1 / 3 + 0.8 + 1.5) / 4)
+    assert m['abs_rel'] == pytest.approx((0.5 + 1 / 3 + 0.8 + 1.2) / 4)
+    # The thresholds are strict: a ratio of exactly 1.25^3 (1.953125, exact
+    # in binary) is outside delta3, as 1.25^2 is outside delta2.
+    edge = audit.depth_statistics(
+        np.array([1.953125, 1.5625]), np.array([1.0, 1.0]))
+    assert edge[5:].tolist() == [0.0, 0.0, 1.0]
     g = np.log(pred / gt)
     assert m['silog'] == pytest.approx(100 * np.sqrt(np.var(g)))
     assert np.isnan(audit.metrics_from_sums(np.zeros(8))['abs_rel'])
@@ -143,11 +153,28 @@ def test_projection_keeps_the_nearest_point_per_pixel():
     _, _, rng = audit.project_lidar_depth(
         cam @ FORWARD.T, lidar2cam, K, (H, W), depth_is_range=True)
     assert rng[1] == pytest.approx(np.linalg.norm(cam[1]))
+    # Points with more columns (x, y, z, intensity, ring) project by the
+    # first three.
+    wide = np.concatenate([cam @ FORWARD.T, np.ones((5, 2))], axis=1)
+    rows5, cols5, depth5 = audit.project_lidar_depth(wide, lidar2cam, K,
+                                                     (H, W))
+    assert (rows5.tolist(), cols5.tolist()) == ([0, 20], [0, 10])
+    assert depth5 == pytest.approx([7.0, 3.0])
     # Pixel-centre sampling: image point (10.5, 20.5) is pixel (10, 20).
     centre = np.linalg.inv(K) @ np.array([10.5, 20.5, 1.0]) * 6.0
     rows, cols, _ = audit.project_lidar_depth(
         centre[None] @ FORWARD.T, lidar2cam, K, (H, W), pixel_center=0.5)
     assert (rows.tolist(), cols.tolist()) == ([20], [10])
+
+
+def test_depth_a_third_of_the_lidar_is_outside_every_delta(tmp_path):
+    """Maps at 0.3 x LiDAR depth: every ratio is 3.33, beyond 1.25^3, so
+    all three deltas are 0 (and the audit still reports)."""
+    report = audit.run_depth_audit(
+        _config(_make_frames(tmp_path, 0.3)), num_bootstrap=20)
+    assert report['num_pixels'] > 0
+    assert report['delta1'] == report['delta2'] == report['delta3'] == 0.0
+    assert report['abs_rel'] == pytest.approx(0.7, abs=3e-3)
 
 
 def test_depth_times_1_1_gives_abs_rel_0_1(tiny_frames):
