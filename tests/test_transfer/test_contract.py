@@ -60,6 +60,9 @@ def test_a_changed_row_is_named():
     pcr = [v * (1 + 1e-8) for v in tiny['point_cloud_range']]
     assert compare_contracts(dict(tiny, point_cloud_range=tuple(pcr)),
                              tiny)['mismatched'] == []
+    # A number against a text is a mismatch, not a crash.
+    assert compare_contracts(dict(tiny, img_scale='0.4'),
+                             tiny)['mismatched'] == ['img_scale']
     unknown = dict(tiny, img_norm=None)
     assert compare_contracts(unknown, tiny) == dict(
         mismatched=[], unknown=['img_norm'])

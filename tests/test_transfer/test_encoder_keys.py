@@ -187,6 +187,11 @@ def test_bev_size_without_the_positional_encoding():
         if not k.startswith('img_backbone.')
     }
     assert infer_spec(head_only).depth == 50
+    # A lateral conv fed by a channel count no ResNet stage has: stage -1
+    # (unknown), never a real stage.
+    odd = dict(expected_keys(square))
+    odd['img_neck.lateral_convs.0.conv.weight'] = (256, 300, 1, 1)
+    assert infer_spec(odd).backbone_out_indices == (-1, )
 
 
 def test_spec_from_a_vad_style_config():

@@ -147,6 +147,7 @@ def test_export_has_exactly_spec_keys_and_reads_weights_only(
     assert re.search(
         table_row('total', len(expected), meta['num_parameters']), printed)
     assert f'{len(expected)} tensors identical' in printed
+    assert f'wrote {out} ({os.path.getsize(out) / 2**20:.1f} MiB)' in printed
     assert 'paver_head (4)' in printed
 
 
@@ -264,6 +265,13 @@ def test_checkpoints_without_an_encoder_or_file_are_refused(tmp_path):
     torch.save(paver_checkpoint({}), head_only)
     out = str(tmp_path / 'enc.pth')
     assert 'no transferable encoder key' in _refusal(head_only, out)
+    # Encoder keys whose BEV size cannot be read: no target to infer.
+    sizeless = str(tmp_path / 'sizeless.pth')
+    torch.save(
+        paver_checkpoint(
+            {'img_backbone.conv1.weight': torch.zeros(64, 3, 7, 7)}), sizeless)
+    assert 'cannot infer the target from the checkpoint (unknown size)' in \
+        _refusal(sizeless, out)
     missing = str(tmp_path / 'nope.pth')
     with pytest.raises(
             FileNotFoundError, match=f'checkpoint not found: {missing}'):
