@@ -306,24 +306,21 @@ def test_speed_rules_raise_instead_of_clamping():
     assert np.isfinite(sampler(_results(speed=0.0))['action_states']).all()
     with pytest.raises(ValueError, match='default_speed'):
         ActionSampler(default_speed=-1.0)
-    # 0 m/s is a valid fallback (standing still): the rollouts stay put.
-    still = ActionSampler(
-        num_slots=1,
-        test_mode=True,
-        default_speed=0.0,
-        accels=(0.0, ),
-        yaw_rates=(0.0, ))
-    centers = still(_results(speed=None))['action_centers']
-    np.testing.assert_allclose(
-        centers, centers[:, :1].repeat(6, 1), atol=1e-12)
-    moving = ActionSampler(
-        num_slots=1,
-        test_mode=True,
-        default_speed=1.0,
-        accels=(0.0, ),
-        yaw_rates=(0.0, ))
-    step = np.diff(moving(_results(speed=None))['action_centers'][0], axis=0)
-    np.testing.assert_allclose(np.hypot(*step.T), 0.5, rtol=1e-6)
+    # 0 m/s is a valid fallback (standing still): the rollouts stay put;
+    # at 1 m/s each 0.5 s step moves 0.5 m.
+
+    def straight_at(default_speed):
+        sampler = ActionSampler(
+            num_slots=1,
+            test_mode=True,
+            default_speed=default_speed,
+            accels=(0.0, ),
+            yaw_rates=(0.0, ))
+        centers = sampler(_results(speed=None))['action_centers'][0]
+        return np.hypot(*np.diff(centers, axis=0).T)
+
+    np.testing.assert_allclose(straight_at(0.0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(straight_at(1.0), 0.5, rtol=1e-6)
 
 
 def test_a_single_step_motion_is_allowed():
