@@ -346,3 +346,24 @@ def test_figure_positions_and_title(tmp_path, monkeypatch, pairs, first,
     if pairs == 'first':
         assert (rel['all'][0], cos['all'][0]) == (0.0, 1.0)
     assert text == f'Encoder parameters (buffers left out); θ₀: {title}'
+
+
+def test_a_group_set_to_zero_has_no_cosine(tmp_path):
+    """A group whose tensors are all zero in the later checkpoint has no
+    direction: cosine nan, relative change 1."""
+    zeroed = _reference()
+    zeroed[TR + 'level_embeds'] = torch.zeros(1, 2)
+    zeroed[TR + 'cams_embeds'] = torch.zeros(2, 2)
+    zeroed[TR + 'can_bus_mlp.0.weight'] = torch.zeros(2)
+    paths = [
+        _runner_ckpt(tmp_path / 'a.pth', _reference(), 0),
+        _runner_ckpt(tmp_path / 'b.pth', zeroed, 1)
+    ]
+    groups = analyse_chain(paths)['comparisons'][0]['groups']
+    # level_embeds, cams_embeds and the CAN-bus MLP: the embeddings group.
+    row = groups['embeddings']
+    assert (row['tensors_changed'], row['tensors']) == (3, 3)
+    assert row['rel_l2'] == 1.0 and math.isnan(row['cosine'])
+    assert not math.isnan(groups['all']['cosine'])
+    assert [g for g, r in groups.items()
+            if r['tensors_changed']] == ['embeddings', 'all']

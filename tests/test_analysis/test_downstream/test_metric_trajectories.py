@@ -361,6 +361,10 @@ def test_structure_of_two_factors_and_independent_collision():
     header = next(line for line in lines if line.startswith('metric '))
     assert header.split()[1:] == [f'PC{i}' for i in range(1, 6)]
     assert any(line.startswith('+pts_bbox_NuScenes/NDS ') for line in lines)
+    # Each metric row is as wide as the header: its loadings under PC1-PC5.
+    rows = [line for line in lines if line[:1] in '+-' and len(line) > 40]
+    assert len(rows) == 7
+    assert {len(line) for line in rows} == {len(header)}
     assert any(line.startswith('-plan_L2_avg ') for line in lines)
 
 

@@ -390,3 +390,45 @@ def test_error_info_file_of_another_kind(tmp_path):
             tails.PlanningTailsError,
             match=r'list.pkl: not a val info file .* got list'):
         tails.read_sample_index(str(path))
+
+
+def test_bench2drive_frames_give_folder_frame_tokens(tmp_path):
+    """Bench2DriveZoo's infos: a list of frames in file order, the token
+    ``<folder>_<frame_idx>``, the scene the clip folder."""
+    path = tmp_path / 'b2d_infos_val.pkl'
+    frames = [
+        dict(folder='clipA', frame_idx=0),
+        dict(folder='clipA', frame_idx=5),
+        dict(folder='clipB', frame_idx=5)
+    ]
+    with open(path, 'wb') as f:
+        pickle.dump(frames, f, protocol=2)
+    index = tails.read_sample_index(str(path))
+    assert index.tokens == ['clipA_0', 'clipA_5', 'clipB_5']
+    assert list(index.scenes) == ['clipA', 'clipA', 'clipB']
+
+
+def test_gt_counts_need_every_sample_and_one_run_formats(tmp_path):
+    """A run keeps per-sample GT counts only when every sample has them;
+    a report of one run (no baseline) formats its tails; compare_runs'
+    default is 1000 resamples."""
+    samples = _samples()
+    assert read_planning_run(_dump(tmp_path / 'all.pkl', samples)) \
+        .gt_counts.shape == (21, 2)
+    del samples[4]['gt_pedestrian']
+    assert read_planning_run(_dump(tmp_path / 'some.pkl',
+                                   samples)).gt_counts is None
+    run = _dump(tmp_path / 'r.pkl', _samples())
+    text = tails.format_tails(tails.analyse_runs([run], num_samples=10))
+    # Columns: the run name padded to at least 8, valid count, VAD avg.
+    head, row = text.splitlines()[1:3]
+    assert head.startswith('run      ' + ' ' * 1 + 'valid')
+    assert row.startswith('r        ' + '    20   1.3000')
+    a = read_planning_run(run)
+    b = read_planning_run(
+        _dump(tmp_path / 'b.pkl', _samples([x / 2 for x in AVERAGES])))
+    scenes = np.array([f's{i}' for i in range(21)])  # one sample each
+    assert tails.compare_runs(a, b, scenes) == tails.compare_runs(
+        a, b, scenes, num_samples=1000)
+    assert tails.compare_runs(a, b, scenes) != tails.compare_runs(
+        a, b, scenes, num_samples=999)

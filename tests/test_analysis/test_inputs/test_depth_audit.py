@@ -345,6 +345,11 @@ def test_table_rows_and_progress(tiny_frames, capsys, monkeypatch):
     ]
     # Each progress line is flushed as it is printed (seen live in a pipe).
     assert live.flushed[-2:] == ['1 / 2 samples\n', '2 / 2 samples\n']
+    # Every second sample: the second only.
+    audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20, log_every=2)
+    assert capsys.readouterr().out.splitlines()[-1:] == ['2 / 2 samples']
+    assert audit.sample_indices(10, 4).tolist() == [0, 3, 6, 9]
+    assert audit.sample_indices(5, None).tolist() == [0, 1, 2, 3, 4]
     # No progress lines unless asked for.
     audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20)
     assert ' samples' not in capsys.readouterr().out
