@@ -187,6 +187,9 @@ def test_bev_size_without_the_positional_encoding():
         if not k.startswith('img_backbone.')
     }
     assert infer_spec(head_only).depth == 50
+    # ... and without encoder layers, none.
+    no_layers = {k: s for k, s in head_only.items() if '.layers.' not in k}
+    assert infer_spec(no_layers).num_layers == 0
     # A lateral conv fed by a channel count no ResNet stage has: stage -1
     # (unknown), never a real stage.
     odd = dict(expected_keys(square))
@@ -218,6 +221,9 @@ def test_spec_from_a_vad_style_config():
     cfg['pts_bbox_head']['embed_dims'] = 128
     spec = spec_from_model_cfg(cfg)
     assert (spec.embed_dims, spec.ffn_dims, spec.depth) == (128, 256, 50)
+    # A head stating neither embed_dims nor in_channels: BEVFormer's 256.
+    del cfg['pts_bbox_head']['embed_dims']
+    assert spec_from_model_cfg(cfg).embed_dims == 256
 
 
 def test_compare_kinds_and_orders():

@@ -79,6 +79,21 @@ def test_assert_builtin_names_the_first_offending_value():
         assert_builtin([{3: 'x'}])
 
 
+def test_verify_file_names_missing_and_extra_keys(tmp_path):
+    from projects.paver.transfer.export import verify_file
+    path = str(tmp_path / 'written.pth')
+    torch.save(
+        dict(state_dict=dict(a=torch.ones(1), c=torch.ones(1)), meta={}), path)
+    want = dict(state_dict=dict(a=torch.ones(1), b=torch.ones(1)), meta={})
+    with pytest.raises(
+            CheckpointWriteError,
+            match=r"keys differ: missing \['b'\], extra \['c'\]"):
+        verify_file(path, want)
+    assert verify_file(
+        path, dict(state_dict=dict(a=torch.ones(1), c=torch.ones(1)),
+                   meta={})) == 2
+
+
 def test_meta_values_are_copied_only_when_built_in():
     """The export's meta copies a source value (epoch, iter, the
     normalisation) only when it is None, bool, int, float or str or a
