@@ -377,9 +377,11 @@ def test_error_info_of_another_split(tmp_path):
         tails.analyse_runs([run], baseline=base, info=flags, num_samples=10)
     with pytest.raises(PlanningTailsError, match='needs the val info file'):
         tails.analyse_runs([run], baseline=base)
-    # Without a baseline no info file is needed; 1000 resamples by default.
+    # Without a baseline no info file is needed; 1000 resamples and seed 0
+    # by default (the report records both).
     report = tails.analyse_runs([run])
-    assert report['num_bootstrap'] == 1000 and report['comparisons'] == []
+    assert (report['num_bootstrap'], report['seed']) == (1000, 0)
+    assert report['comparisons'] == []
 
 
 def test_error_info_file_of_another_kind(tmp_path):
