@@ -365,6 +365,9 @@ def test_structure_of_two_factors_and_independent_collision():
     rows = [line for line in lines if line[:1] in '+-' and len(line) > 40]
     assert len(rows) == 7
     assert {len(line) for line in rows} == {len(header)}
+    # The name column: the longest name and 2 spaces, then 8 per component.
+    width = max(len(m) for m in metrics) + 2
+    assert header.index('PC1') == width + 5
     assert any(line.startswith('-plan_L2_avg ') for line in lines)
 
 

@@ -408,6 +408,9 @@ def test_bench2drive_frames_give_folder_frame_tokens(tmp_path):
     index = tails.read_sample_index(str(path))
     assert index.tokens == ['clipA_0', 'clipA_5', 'clipB_5']
     assert list(index.scenes) == ['clipA', 'clipA', 'clipB']
+    with open(path, 'wb') as f:
+        pickle.dump(frames[:1], f, protocol=2)
+    assert tails.read_sample_index(str(path)).tokens == ['clipA_0']
 
 
 def test_gt_counts_need_every_sample_and_one_run_formats(tmp_path):
@@ -421,7 +424,11 @@ def test_gt_counts_need_every_sample_and_one_run_formats(tmp_path):
     assert read_planning_run(_dump(tmp_path / 'some.pkl',
                                    samples)).gt_counts is None
     run = _dump(tmp_path / 'r.pkl', _samples())
-    text = tails.format_tails(tails.analyse_runs([run], num_samples=10))
+    report = tails.analyse_runs([run], num_samples=10)
+    text = tails.format_tails(report)
+    # Written twice into one folder: the second replaces the first.
+    first = tails.write_tails(report, str(tmp_path / 'out'))
+    assert tails.write_tails(report, str(tmp_path / 'out')) == first
     # Columns: the run name padded to at least 8, valid count, VAD avg.
     head, row = text.splitlines()[1:3]
     assert head.startswith('run      ' + ' ' * 1 + 'valid')

@@ -160,6 +160,14 @@ def test_projection_keeps_the_nearest_point_per_pixel():
                                                      (H, W))
     assert (rows5.tolist(), cols5.tolist()) == ([0, 20], [0, 10])
     assert depth5 == pytest.approx([7.0, 3.0])
+    # A camera off the LiDAR origin: cam = R p + t.
+    shifted = lidar2cam.copy()
+    shifted[:3, 3] = (0.5, -0.2, 1.0)
+    lidar = (cam[:2] - shifted[:3, 3]) @ shifted[:3, :3]  # R^T (cam - t)
+    rows_t, cols_t, depth_t = audit.project_lidar_depth(
+        lidar, shifted, K, (H, W))
+    assert (rows_t.tolist(), cols_t.tolist()) == ([20], [10])
+    assert depth_t == pytest.approx([3.0])
     # Pixel-centre sampling: image point (10.5, 20.5) is pixel (10, 20).
     centre = np.linalg.inv(K) @ np.array([10.5, 20.5, 1.0]) * 6.0
     rows, cols, _ = audit.project_lidar_depth(
