@@ -262,10 +262,11 @@ def test_metric_one_vs_two_gloo_processes(tmp_path):
     assert single['paver/num_samples'] == num
 
 
-def _logged(monkeypatch) -> list:
-    """The messages PaverMetric logs from now on (its print_log replaced by
-    a recorder)."""
-    import projects.paver.evaluation.paver_metric as module
+def record_log(monkeypatch, module=None) -> list:
+    """The messages a metric module (default PaverMetric's) logs from now
+    on (its print_log replaced by a recorder)."""
+    if module is None:
+        import projects.paver.evaluation.paver_metric as module
     logged = []
     monkeypatch.setattr(module, 'print_log',
                         lambda msg, **kwargs: logged.append(msg))
@@ -273,7 +274,7 @@ def _logged(monkeypatch) -> list:
 
 
 def test_metric_auroc_skips_one_class_horizons_and_says_so(monkeypatch):
-    logged = _logged(monkeypatch)
+    logged = record_log(monkeypatch)
     # Column 0 holds both classes, column 1 only negatives.
     samples = [
         _sample([[2., 0.], [-1., 1.]], [[1., 0.], [0., 0.]],
@@ -308,7 +309,7 @@ def test_printed_table_holds_the_returned_metrics(monkeypatch):
     """Every cell of the logged table is its metric (per horizon: the
     ``_t{t}`` value) at 4 decimals, labels left-aligned and numbers
     right-aligned, then the counts and the coverage in percent."""
-    logged = _logged(monkeypatch)
+    logged = record_log(monkeypatch)
     m = _evaluate(_fixed_samples())
     text = logged[-1]
     lines = text.splitlines()
@@ -338,7 +339,7 @@ def test_printed_table_holds_the_returned_metrics(monkeypatch):
 
 
 def test_no_results_logs_so_and_has_no_horizon_rows(monkeypatch):
-    logged = _logged(monkeypatch)
+    logged = record_log(monkeypatch)
     m = PaverMetric(per_horizon=True).compute_metrics([])
     assert logged[0] == 'PaverMetric: no results to evaluate'
     assert m['num_samples'] == 0 and m['num_valid'] == 0

@@ -9,6 +9,7 @@ import torch
 from projects.paver.evaluation import PaverOccMetric
 from projects.paver.evaluation.paver_occ_metric import (confusion,
                                                         iou_from_confusion)
+from tests.test_evaluation.test_paver_metric import record_log
 
 
 def _sample(pred, gt, mask):
@@ -83,9 +84,7 @@ def test_table_counts_ground_truth_and_the_constant_is_its_majority(
     """The table's voxel column and the constant predictor follow the
     ground truth (3 occupied, 1 free), not the prediction (all free)."""
     import projects.paver.evaluation.paver_occ_metric as module
-    logged = []
-    monkeypatch.setattr(
-        module, 'print_log', lambda msg, logger=None: logged.append(msg))
+    logged = record_log(monkeypatch, module)
     out = _evaluate(
         PaverOccMetric(target='evidence'),
         [_sample([0, 0, 0, 0], [0, 1, 1, 1], [True] * 4)])

@@ -14,7 +14,7 @@ from projects.paver.transfer import (ENCODER_LAYERS, EXPORT_FORMAT, TARGETS,
                                      ExportError, expected_keys,
                                      export_encoder, find_target, group_table,
                                      infer_spec, is_transferable,
-                                     spec_from_model_cfg)
+                                     spec_from_model_cfg, verify_file)
 from tests.test_transfer._checkpoints import (CONFIG_STEM, encoder_state_dict,
                                               paver_checkpoint)
 
@@ -69,7 +69,7 @@ def _assert_builtin(value):
 
 
 def test_assert_builtin_names_the_first_offending_value():
-    from projects.paver.transfer.export import ExportError, assert_builtin
+    from projects.paver.transfer.export import assert_builtin
     assert_builtin(dict(a=[1, 2.0, None, 'x', True], b=dict(c=[])))
     with pytest.raises(ExportError, match=r'meta\.a\[1\] is a torch\.Tensor'):
         assert_builtin(dict(a=[1, torch.ones(1)]))
@@ -80,7 +80,6 @@ def test_assert_builtin_names_the_first_offending_value():
 
 
 def test_verify_file_names_missing_and_extra_keys(tmp_path):
-    from projects.paver.transfer.export import verify_file
     path = str(tmp_path / 'written.pth')
     torch.save(
         dict(state_dict=dict(a=torch.ones(1), c=torch.ones(1)), meta={}), path)
