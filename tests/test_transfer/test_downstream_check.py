@@ -153,27 +153,31 @@ def test_top_level_train_pipeline_is_read_without_data_train_pipeline(
     top = contract_from_mmcv1_config(cfg)
     for row in ('img_norm', 'img_scale', 'img_padded_size'):
         assert top[row] == full[row] is not None, row
-    # The transformer's own numbers, where they differ from the defaults.
+
+
+def test_rows_a_vad_config_states_otherwise_or_leaves_out(tmp_path):
+    """The transformer's own numbers where they differ from the defaults;
+    without a RandomScaleImageMultiViewImage step full-size images, padded;
+    a neck without add_extra_convs gets mmdet's FPN default, False."""
+    cfg = load_mmcv1_config(write_config(tmp_path))
+    assert contract_from_mmcv1_config(cfg)['fpn_add_extra_convs'] == \
+        'on_output'
     transformer = cfg['model']['pts_bbox_head']['transformer']
     transformer['use_can_bus'] = False
     transformer['encoder']['num_points_in_pillar'] = 8
     transformer['encoder']['pc_range'] = [-20, -40, -3, 20, 40, 3]
-    # No RandomScaleImageMultiViewImage step: full-size images, padded.
     cfg['data']['train']['pipeline'] = [
         step for step in cfg['train_pipeline']
         if step['type'] != 'RandomScaleImageMultiViewImage'
     ]
-    # A neck without add_extra_convs: mmdet's FPN default, False.
-    assert contract_from_mmcv1_config(cfg)['fpn_add_extra_convs'] == \
-        'on_output'
     del cfg['model']['img_neck']['add_extra_convs']
     rows = contract_from_mmcv1_config(cfg)
-    assert rows['fpn_add_extra_convs'] is False
-    assert rows['img_scale'] == 1.0
-    assert rows['img_padded_size'] == [1600, 928]
     assert rows['use_can_bus'] is False
     assert rows['num_points_in_pillar'] == 8
     assert rows['point_cloud_range'] == [-20.0, -40.0, -3.0, 20.0, 40.0, 3.0]
+    assert rows['img_scale'] == 1.0
+    assert rows['img_padded_size'] == [1600, 928]
+    assert rows['fpn_add_extra_convs'] is False
 
 
 def test_matching_pair_exits_0(exports, tmp_path):

@@ -161,38 +161,33 @@ def test_refusals_name_the_number():
     assert infer_spec({'img_backbone.conv1.weight': (64, 3, 7, 7)}) is None
 
 
+def _keys_without(spec, fragment):
+    """The spec's key shapes, those whose name holds ``fragment`` left
+    out."""
+    return {k: s for k, s in expected_keys(spec).items() if fragment not in k}
+
+
 def test_bev_size_without_the_positional_encoding():
     """Without row/col embeddings the BEV size is read from a square
     bev_embedding ((H * W, C)); a non-square one cannot be read."""
     square = TARGETS['vad-tiny'].spec  # 100 x 100
-    keys = {
-        k: s
-        for k, s in expected_keys(square).items()
-        if 'positional_encoding' not in k
-    }
+    keys = _keys_without(square, 'positional_encoding')
     assert keys['pts_bbox_head.bev_embedding.weight'] == (10000, 256)
-    got = infer_spec(keys)
-    assert got == square
+    assert infer_spec(keys) == square
     wide = EncoderSpec(50, 40, 3, 1, (3, ))
-    keys = {
-        k: s
-        for k, s in expected_keys(wide).items()
-        if 'positional_encoding' not in k
-    }
-    assert infer_spec(keys) is None
-    # Shapes without the backbone's layer3 state no depth: ResNet-50.
-    head_only = {
-        k: s
-        for k, s in expected_keys(square).items()
-        if not k.startswith('img_backbone.')
-    }
+    assert infer_spec(_keys_without(wide, 'positional_encoding')) is None
+
+
+def test_numbers_the_shapes_do_not_state():
+    """Without the backbone's layer3 the ResNet depth is 50; without encoder
+    layers there are 0; a lateral conv fed by a channel count no ResNet
+    stage has reads as stage -1 (unknown), never a real stage."""
+    spec = TARGETS['vad-tiny'].spec
+    head_only = _keys_without(spec, 'img_backbone.')
     assert infer_spec(head_only).depth == 50
-    # ... and without encoder layers, none.
     no_layers = {k: s for k, s in head_only.items() if '.layers.' not in k}
     assert infer_spec(no_layers).num_layers == 0
-    # A lateral conv fed by a channel count no ResNet stage has: stage -1
-    # (unknown), never a real stage.
-    odd = dict(expected_keys(square))
+    odd = dict(expected_keys(spec))
     odd['img_neck.lateral_convs.0.conv.weight'] = (256, 300, 1, 1)
     assert infer_spec(odd).backbone_out_indices == (-1, )
 
