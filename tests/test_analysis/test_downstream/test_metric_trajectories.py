@@ -361,6 +361,7 @@ def test_structure_of_two_factors_and_independent_collision():
     header = next(line for line in lines if line.startswith('metric '))
     assert header.split()[1:] == [f'PC{i}' for i in range(1, 6)]
     assert any(line.startswith('+pts_bbox_NuScenes/NDS ') for line in lines)
+    assert any(line.startswith('-plan_L2_avg ') for line in lines)
     # Each metric row is as wide as the header: its loadings under PC1-PC5.
     rows = [line for line in lines if line[:1] in '+-' and len(line) > 40]
     assert len(rows) == 7
@@ -368,7 +369,6 @@ def test_structure_of_two_factors_and_independent_collision():
     # The name column: the longest name and 2 spaces, then 8 per component.
     width = max(len(m) for m in metrics) + 2
     assert header.index('PC1') == width + 5
-    assert any(line.startswith('-plan_L2_avg ') for line in lines)
 
 
 def test_structure_lists_what_is_missing():
@@ -396,9 +396,18 @@ def test_structure_lists_what_is_missing():
             collision=None)
     assert orientation('speed', higher_better=['speed']) == 1
     assert orientation('speed', lower_better=['speed']) == -1
+    assert orientation('pts_bbox_NuScenes/car_trans_err') == -1
+
+
+def test_structure_of_few_checkpoints():
     # Two complete checkpoints are the fewest that have a structure.
-    one = MetricTable.from_checkpoints(
-        rows[:1] + [CheckpointMetrics('exp9', 0, {'plan_L2_avg': 1.0})])
+    one = MetricTable.from_checkpoints([
+        CheckpointMetrics('exp0', 0, {
+            'plan_L2_avg': 2.0,
+            'EPA_car': 0.5
+        }),
+        CheckpointMetrics('exp9', 0, {'plan_L2_avg': 1.0})
+    ])
     with pytest.raises(ValueError, match='only 1 checkpoints have all of'):
         metric_structure(one, ['plan_L2_avg', 'EPA_car'], collision=None)
     two = MetricTable.from_checkpoints([
@@ -422,7 +431,6 @@ def test_structure_lists_what_is_missing():
     s = metric_structure(three, names, collision=None)
     assert np.asarray(s['loadings']).shape == (3, 4)
     assert len(s['eigenvalues']) == 3
-    assert orientation('pts_bbox_NuScenes/car_trans_err') == -1
 
 
 def test_tool_writes_table_figures_and_json(tmp_path, capsys):

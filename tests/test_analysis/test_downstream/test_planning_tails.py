@@ -377,11 +377,6 @@ def test_error_info_of_another_split(tmp_path):
         tails.analyse_runs([run], baseline=base, info=flags, num_samples=10)
     with pytest.raises(PlanningTailsError, match='needs the val info file'):
         tails.analyse_runs([run], baseline=base)
-    # Without a baseline no info file is needed; 1000 resamples and seed 0
-    # by default (the report records both).
-    report = tails.analyse_runs([run])
-    assert (report['num_bootstrap'], report['seed']) == (1000, 0)
-    assert report['comparisons'] == []
 
 
 def test_error_info_file_of_another_kind(tmp_path):
@@ -413,27 +408,39 @@ def test_bench2drive_frames_give_folder_frame_tokens(tmp_path):
     assert tails.read_sample_index(str(path)).tokens == ['clipA_0']
 
 
-def test_gt_counts_need_every_sample_and_one_run_formats(tmp_path):
-    """A run keeps per-sample GT counts only when every sample has them;
-    a report of one run (no baseline) formats its tails; compare_runs'
-    default is 1000 resamples."""
+def test_gt_counts_need_every_sample(tmp_path):
+    """A run keeps per-sample GT counts only when every sample has them."""
     samples = _samples()
-    assert read_planning_run(_dump(tmp_path / 'all.pkl', samples)) \
-        .gt_counts.shape == (21, 2)
+    assert read_planning_run(_dump(tmp_path / 'all.pkl',
+                                   samples)).gt_counts.shape == (21, 2)
     del samples[4]['gt_pedestrian']
     assert read_planning_run(_dump(tmp_path / 'some.pkl',
                                    samples)).gt_counts is None
-    run = _dump(tmp_path / 'r.pkl', _samples())
-    report = tails.analyse_runs([run], num_samples=10)
-    text = tails.format_tails(report)
-    # Written twice into one folder: the second replaces the first.
+
+
+def test_one_run_table_and_files_written_twice(tmp_path):
+    """A report of one run (no baseline) formats its tails, and writing it
+    twice into one folder replaces the first files."""
+    report = tails.analyse_runs([_dump(tmp_path / 'r.pkl', _samples())],
+                                num_samples=10)
+    # Columns: the run name padded to at least 8, valid count, VAD avg.
+    head, row = tails.format_tails(report).splitlines()[1:3]
+    assert head.startswith('run' + ' ' * 7 + 'valid')
+    assert row.startswith('r' + ' ' * 8 + '    20   1.3000')
     first = tails.write_tails(report, str(tmp_path / 'out'))
     assert tails.write_tails(report, str(tmp_path / 'out')) == first
-    # Columns: the run name padded to at least 8, valid count, VAD avg.
-    head, row = text.splitlines()[1:3]
-    assert head.startswith('run      ' + ' ' * 1 + 'valid')
-    assert row.startswith('r        ' + '    20   1.3000')
-    a = read_planning_run(run)
+
+
+def test_analyse_runs_defaults(tmp_path):
+    """Without a baseline no info file is needed; 1000 resamples and seed 0
+    by default (the report records both)."""
+    report = tails.analyse_runs([_dump(tmp_path / 'r.pkl', _samples())])
+    assert (report['num_bootstrap'], report['seed']) == (1000, 0)
+    assert report['comparisons'] == []
+
+
+def test_compare_runs_defaults_to_1000_resamples(tmp_path):
+    a = read_planning_run(_dump(tmp_path / 'a.pkl', _samples()))
     b = read_planning_run(
         _dump(tmp_path / 'b.pkl', _samples([x / 2 for x in AVERAGES])))
     scenes = np.array([f's{i}' for i in range(21)])  # one sample each

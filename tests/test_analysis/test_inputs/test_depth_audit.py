@@ -175,7 +175,7 @@ def test_projection_keeps_the_nearest_point_per_pixel():
     assert (rows.tolist(), cols.tolist()) == ([20], [10])
 
 
-def test_depth_a_third_of_the_lidar_is_outside_every_delta(tmp_path):
+def test_depth_at_0_3_of_the_lidar_is_outside_every_delta(tmp_path):
     """Maps at 0.3 x LiDAR depth: every ratio is 3.33, beyond 1.25^3, so
     all three deltas are 0 (and the audit still reports)."""
     report = audit.run_depth_audit(
@@ -328,6 +328,11 @@ def test_distance_bins_are_the_documented_ones():
                                    40.0, 50.0, 60.0, 70.0, 80.0)
 
 
+def test_sample_indices_spread_over_the_split():
+    assert audit.sample_indices(10, 4).tolist() == [0, 3, 6, 9]
+    assert audit.sample_indices(5, None).tolist() == [0, 1, 2, 3, 4]
+
+
 class _Live(io.StringIO):
     """A stdout that records the text written up to each flush."""
 
@@ -356,8 +361,6 @@ def test_table_rows_and_progress(tiny_frames, capsys, monkeypatch):
     # Every second sample: the second only.
     audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20, log_every=2)
     assert capsys.readouterr().out.splitlines()[-1:] == ['2 / 2 samples']
-    assert audit.sample_indices(10, 4).tolist() == [0, 3, 6, 9]
-    assert audit.sample_indices(5, None).tolist() == [0, 1, 2, 3, 4]
     # No progress lines unless asked for.
     audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20)
     assert ' samples' not in capsys.readouterr().out
