@@ -4,7 +4,9 @@
 #   bash tools/mutation_test.sh MODULE [SOURCE_FILE...]
 # MODULE: ops | structures | evaluation | transfer | transforms | analysis
 # (the table below names each one's source files and covering tests);
-# SOURCE_FILE limits the run to some of the module's files.
+# SOURCE_FILE limits the run to some of the module's files, whose own tests
+# then run first; tools/mutation/summary.py adds up several sessions (one
+# file each, each in its own $PAVER_MUTATION_DIR, two at once on two cores).
 # Needs cosmic-ray: $PAVER_VENV/bin/python -m pip install -r
 # requirements/mutation.txt. The run works on a copy of the tree (tracked and
 # untracked, not ignored, files) in $PAVER_MUTATION_DIR (default
@@ -133,6 +135,26 @@ if [[ $# -gt 0 ]]; then
     fi
   done
   SOURCES=("$@")
+  # The named files' own tests (a test file whose name holds the source
+  # file's stem) run first: pytest -x stops a killed mutant at its first
+  # failure, and a survivor runs every test, so the order changes no
+  # outcome, only the time (one file per session is the fastest).
+  OWN=() OTHER=() DESELECTED=()
+  for ((i = 0; i < ${#TESTS[@]}; i++)); do
+    t="${TESTS[i]}"
+    if [[ "$t" == "$DS" ]]; then
+      DESELECTED+=("$t" "${TESTS[i + 1]}")
+      i=$((i + 1))
+      continue
+    fi
+    own=0
+    for f in "${SOURCES[@]}"; do
+      stem="$(basename "$f" .py)"
+      [[ "$(basename "$t")" == *"$stem"* ]] && own=1
+    done
+    if [[ $own == 1 ]]; then OWN+=("$t"); else OTHER+=("$t"); fi
+  done
+  TESTS=("${OWN[@]}" "${OTHER[@]}" "${DESELECTED[@]}")
 fi
 if ! "$PY" -c 'import cosmic_ray' 2>/dev/null; then
   echo "tools/mutation_test.sh: cosmic-ray missing in $VENV: run" \

@@ -1,7 +1,8 @@
 """Counts of a cosmic-ray session, per source file and in all.
 
-Reads the session database that ``tools/mutation_test.sh`` filled and
-prints, per file: mutants run (operators left out by
+Reads the session databases that ``tools/mutation_test.sh`` filled (one
+or several, e.g. one per source file; a file in two sessions is counted
+twice) and prints, per file: mutants run (operators left out by
 ``tools/mutation/operators.toml`` not counted; ``pending``: not run yet;
 ``not sampled``: left out by ``tools/mutation/sample.py``),
 killed (a test failed),
@@ -10,7 +11,7 @@ timed out (counted as killed, shown apart), survived, listed as equivalent
 import), and the score ``killed / (run - equivalent)``. Writes every
 survivor not listed as equivalent with its diff to ``--survivors``.
 
-    python tools/mutation/summary.py SESSION.sqlite \
+    python tools/mutation/summary.py SESSION.sqlite [SESSION.sqlite...] \
         [--equivalent tools/mutation/equivalent.md] [--survivors FILE]
 """
 import argparse
@@ -46,9 +47,20 @@ def mutated_line(diff: str) -> str:
     return ''
 
 
+def _read(sessions: List[str]) -> Tuple[list, list]:
+    """The (item, result) pairs run and the items pending, of all
+    ``sessions``."""
+    done, waiting = [], []
+    for session in sessions:
+        with use_db(session, WorkDB.Mode.open) as db:
+            done.extend(db.completed_work_items)
+            waiting.extend(db.pending_work_items)
+    return done, waiting
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
-    parser.add_argument('session')
+    parser.add_argument('sessions', nargs='+', metavar='session')
     parser.add_argument('--equivalent', default='')
     parser.add_argument('--survivors', default='')
     args = parser.parse_args()
@@ -58,39 +70,38 @@ def main() -> None:
         collections.Counter)
     survivors: List[str] = []
     pending = 0
-    with use_db(args.session, WorkDB.Mode.open) as db:
-        for item, result in db.completed_work_items:
-            mutation = item.mutations[0]
-            c = counts[str(mutation.module_path)]
-            if result.worker_outcome == WorkerOutcome.SKIPPED:
-                # Operators left out: not counted; sampled out: counted.
-                c['not sampled'] += result.output == 'Not sampled'
-                continue
-            c['run'] += 1
-            if result.worker_outcome == WorkerOutcome.NO_TEST:
-                c['no test'] += 1
-            elif result.test_outcome == TestOutcome.INCOMPETENT:
-                c['incompetent'] += 1
-            elif result.test_outcome == TestOutcome.KILLED:
-                c['killed'] += 1
-                c['timed out'] += (result.output or '').strip() == 'timeout'
+    done, waiting = _read(args.sessions)
+    for item, result in done:
+        mutation = item.mutations[0]
+        c = counts[str(mutation.module_path)]
+        if result.worker_outcome == WorkerOutcome.SKIPPED:
+            # Operators left out: not counted; sampled out: counted.
+            c['not sampled'] += result.output == 'Not sampled'
+            continue
+        c['run'] += 1
+        if result.worker_outcome == WorkerOutcome.NO_TEST:
+            c['no test'] += 1
+        elif result.test_outcome == TestOutcome.INCOMPETENT:
+            c['incompetent'] += 1
+        elif result.test_outcome == TestOutcome.KILLED:
+            c['killed'] += 1
+            c['timed out'] += (result.output or '').strip() == 'timeout'
+        else:
+            key = (str(mutation.module_path), str(mutation.definition_name),
+                   mutation.operator_name, mutated_line(result.diff or ''))
+            if key in equivalent:
+                c['equivalent'] += 1
             else:
-                key = (str(mutation.module_path),
-                       str(mutation.definition_name), mutation.operator_name,
-                       mutated_line(result.diff or ''))
-                if key in equivalent:
-                    c['equivalent'] += 1
-                else:
-                    c['survived'] += 1
-                    survivors.append(
-                        f'{mutation.module_path}:{mutation.start_pos[0]} '
-                        f'{mutation.definition_name} '
-                        f'{mutation.operator_name} '
-                        f'(occurrence {mutation.occurrence})\n'
-                        f'{result.diff}\n')
-        for item in db.pending_work_items:
-            counts[str(item.mutations[0].module_path)]['pending'] += 1
-            pending += 1
+                c['survived'] += 1
+                survivors.append(
+                    f'{mutation.module_path}:{mutation.start_pos[0]} '
+                    f'{mutation.definition_name} '
+                    f'{mutation.operator_name} '
+                    f'(occurrence {mutation.occurrence})\n'
+                    f'{result.diff}\n')
+    for item in waiting:
+        counts[str(item.mutations[0].module_path)]['pending'] += 1
+        pending += 1
     cols = ('run', 'killed', 'timed out', 'survived', 'equivalent',
             'incompetent', 'pending', 'not sampled')
     print(f"{'file':44s} " + ' '.join(f'{c:>10s}'
