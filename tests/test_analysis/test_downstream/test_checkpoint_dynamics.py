@@ -153,6 +153,10 @@ def test_known_perturbations_exact(tmp_path):
         '10', 'parameter', 'tensors', '(2', 'buffers', 'left', 'out)',
         str(tmp_path / 'epoch_0.pth')
     ]
+    # A group's row: rel L2, cosine, unchanged elements and their percent,
+    # changed of all tensors.
+    assert 'image_backbone' + ' ' * 18 + '0.6963    0.9478' + ' ' * 13 + \
+        '6  85.714%    1/2   ' in lines
     assert format_dynamics(report).endswith(
         '\nmask token: epoch_0 norm 5.0000 cos 1.0000, '
         'epoch_1 norm 5.0000 cos 0.8000')
@@ -185,6 +189,8 @@ def test_mmcv1_downstream_with_module_prefix(tmp_path):
     path = _mmcv1_downstream(tmp_path / 'epoch_30.pth', encoder)
     entry = read_chain_entry(path)
     assert entry.kind == 'encoder' and entry.mask_token is None
+    assert entry.label == 'epoch_30'  # the file stem unless given
+    assert read_chain_entry(path, 'VAD e30').label == 'VAD e30'
     assert list(entry.params) == [k for k in encoder if not is_buffer(k)]
     assert entry.num_buffers == 2
     report = analyse_chain(
@@ -272,6 +278,13 @@ def test_error_encoder_does_not_match_the_first(tmp_path):
         analyse_chain([first, path])
     named = str(listed.value).split('7 not in the first: ')[1]
     assert named.endswith(' (+2 more)') and named.count('ffns.0.weight') == 5
+    # Five are all named, the sixth is counted.
+    for n, tail in ((5, 'layers.6.ffns.0.weight'), (6, ' (+1 more)')):
+        path = _runner_ckpt(tmp_path / f'extra{n}.pth',
+                            OrderedDict(list(extra.items())[:-7 + n]), 1)
+        with pytest.raises(CheckpointDynamicsError) as listed:
+            analyse_chain([first, path])
+        assert str(listed.value).endswith(tail), n
 
 
 def test_error_non_finite_and_no_encoder(tmp_path):
@@ -346,6 +359,38 @@ def test_figure_positions_and_title(tmp_path, monkeypatch, pairs, first,
     if pairs == 'first':
         assert (rel['all'][0], cos['all'][0]) == (0.0, 1.0)
     assert text == f'Encoder parameters (buffers left out); θ₀: {title}'
+
+
+def test_a_chain_without_a_group_and_mask_token_at_first(tmp_path):
+    """Encoders without a neck: the groups after it are still compared;
+    a mask token first met in the second checkpoint is its own first."""
+    ref, moved = _reference(), _perturbed()
+    for sd in (ref, moved):
+        del sd['img_neck.lateral_convs.0.conv.weight']
+    paths = [
+        _export(tmp_path / 'e0.pth', ref),
+        _runner_ckpt(tmp_path / 'e1.pth', moved, 1),
+        _runner_ckpt(tmp_path / 'e2.pth', ref, 2)
+    ]
+    report = analyse_chain(paths)
+    assert list(report['comparisons'][0]['groups']) == [
+        'image_backbone', 'bev_queries', 'positional_encoding', 'embeddings',
+        'bev_encoder', 'all'
+    ]
+    assert report['mask_token'] == [
+        dict(label='e1', norm=5.0, cosine_to_first=1.0),
+        dict(label='e2', norm=5.0, cosine_to_first=0.8)
+    ]
+
+
+def test_a_two_checkpoint_chain_written_twice(tmp_path):
+    """One comparison is enough for the files, and writing into the same
+    folder again replaces them."""
+    report = analyse_chain(_chain(tmp_path)[:2])
+    first = write_dynamics(report, str(tmp_path / 'out'))
+    assert write_dynamics(report, str(tmp_path / 'out')) == first
+    with open(first[0]) as f:
+        assert json.load(f)['comparisons'][0]['label'] == 'epoch_1'
 
 
 def test_a_group_set_to_zero_has_no_cosine(tmp_path):

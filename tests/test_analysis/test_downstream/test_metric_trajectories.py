@@ -273,6 +273,10 @@ def test_series_show_gaps_instead_of_bridging_them():
         'nope': table.labels(),
         'm': ['b@8']
     }
+    # An experiment of one checkpoint is one point.
+    one = MetricTable.from_checkpoints([CheckpointMetrics('c', 7, {'m': 3.0})])
+    epochs, values = one.series('m')['c']
+    assert epochs.tolist() == [7] and values.tolist() == [3.0]
 
 
 #: Metrics of the synthetic structure and their orientation.
@@ -351,7 +355,11 @@ def test_structure_of_two_factors_and_independent_collision():
     assert col['shares'] == pytest.approx(
         (share / share.sum()).tolist(), rel=1e-9, abs=1e-15)
     text = format_structure(s)
-    assert 'collision (plan_obj_box_col_avg) loads on PC3' in text
+    assert ('collision (plan_obj_box_col_avg) loads on PC3: '
+            f"{100 * col['shares'][2]:.1f} % of its variance (loading "
+            f"{col['loadings'][2]:+.3f}); largest |r| with another metric "
+            f"{col['max_abs_correlation']:.3f} ({col['most_correlated']})"
+            ) in text.splitlines()
     lines = text.splitlines()
     for i in range(5):
         ev, cum = s['explained_variance'][i], s['cumulative'][i]
@@ -397,6 +405,11 @@ def test_structure_lists_what_is_missing():
     assert orientation('speed', higher_better=['speed']) == 1
     assert orientation('speed', lower_better=['speed']) == -1
     assert orientation('pts_bbox_NuScenes/car_trans_err') == -1
+    # Exactly +1 / -1: the figures divide by it and the table prints its sign.
+    assert [
+        orientation(m)
+        for m in ('EPA_car', 'pts_bbox_NuScenes/NDS', 'plan_L2_avg')
+    ] == [1, 1, -1]
 
 
 def test_structure_of_few_checkpoints():
@@ -419,7 +432,9 @@ def test_structure_of_few_checkpoints():
     s = metric_structure(two, ['plan_L2_avg', 'EPA_car'], collision=None)
     assert s['rows'] == ['a@0', 'a@1']
     # Both oriented series are the same line: one component explains all.
+    # z = [[1, 1], [-1, -1]]: sample covariance (n - 1 = 1) [[2, 2], [2, 2]].
     assert s['explained_variance'] == pytest.approx([1.0, 0.0], abs=1e-12)
+    assert s['eigenvalues'] == pytest.approx([4.0, 0.0], abs=1e-12)
     # Fewer checkpoints (3) than metrics (4): 3 components of 4 loadings.
     names = ['plan_L2_avg', 'EPA_car', 'pts_bbox_NuScenes/NDS', 'ADE_car']
     three = MetricTable.from_checkpoints([
@@ -507,6 +522,20 @@ def test_one_experiment_and_epoch_twice_is_refused():
     ]
     with pytest.raises(ValueError, match="experiment 'a' epoch 3 given twice"):
         MetricTable.from_checkpoints(twice)
+
+
+def test_metric_constant_over_all_checkpoints_is_refused():
+    rows = [
+        CheckpointMetrics('a', n, {
+            'plan_L2_avg': float(n),
+            'EPA_car': 0.5
+        }) for n in range(3)
+    ]
+    with pytest.raises(
+            ValueError, match=r"\['EPA_car'\] take one value over all"):
+        metric_structure(
+            MetricTable.from_checkpoints(rows), ['plan_L2_avg', 'EPA_car'],
+            collision=None)
 
 
 def test_metric_constant_within_every_experiment_is_refused():

@@ -20,6 +20,7 @@ val infos are ``tools/data_converter/vad_nuscenes_converter.py``'s
 import json
 import os.path as osp
 import pickle
+import warnings
 
 import numpy as np
 import pytest
@@ -192,6 +193,12 @@ def test_weighted_worst_mean_is_the_expanded_multiset():
             pytest.approx(expanded[:k].mean(), abs=1e-12)
 
 
+def test_worst_mean_of_no_occurrences_is_nan_without_a_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        assert np.isnan(weighted_worst_mean([1.0, 2.0], [0.0, 0.0], 10.0))
+
+
 def test_bootstrap_of_a_constant_shift_is_exact():
     # Every sample of the run errs 0.5 m less than the baseline: the
     # ranking is the same, so every tail of every resample differs by -0.5.
@@ -297,6 +304,22 @@ def test_tool_end_to_end(tmp_path, monkeypatch):
     assert line.endswith(''.join(f" {t['l2']:6.3f}/{100 * t['box_col']:5.2f}%"
                                  for t in report['runs'][1]['tails']))
     assert ' 1.300/ 5.00%' in line
+    # The method's tails (10, 5, 1 %) of the 20 valid samples, counted on
+    # the first run; then each of the paired comparison's rows.
+    lines = printed.splitlines()
+    assert 'samples per set (paver): all: 20, worst 10 %: 2, worst 5 %: 1, ' \
+        'worst 1 %: 1' in lines
+    rows = report['comparisons'][0]['rows']
+    assert [r['tail']
+            for r in rows] == ['all', 'worst 10 %', 'worst 5 %', 'worst 1 %']
+    printed_rows = [ln for ln in lines if ln.startswith('  ')]
+    assert printed_rows == [
+        f"  {r['tail']:<13} {r['run']:7.3f} vs {r['baseline']:7.3f}: "
+        f"{r['delta']:+7.3f} [{r['delta_low']:+7.3f}, {r['delta_high']:+7.3f}]"
+        for r in rows
+    ]
+    assert printed_rows[0].startswith('  all             0.650 vs   1.300:  '
+                                      '-0.650 [')
     # The figure marks every run's tails at their percentages.
     (curves, marks), = drawn
     assert list(curves) == list(marks) == ['paver', 'scratch']
@@ -312,6 +335,16 @@ def test_error_runs_of_different_lengths(tmp_path):
     b = read_planning_run(_dump(tmp_path / 'b.pkl', _samples()[:-1]))
     with pytest.raises(PlanningTailsError, match='b.pkl have different len'):
         tails.check_same_samples([a, b])
+
+
+def test_runs_compare_gt_counts_only_when_both_have_them(tmp_path):
+    samples = _samples()
+    a = read_planning_run(_dump(tmp_path / 'a.pkl', samples))
+    del samples[4]['gt_car']
+    b = read_planning_run(_dump(tmp_path / 'b.pkl', samples))
+    assert a.gt_counts is not None and b.gt_counts is None
+    tails.check_same_samples([a, b])
+    tails.check_same_samples([b, a])
 
 
 def test_error_runs_in_different_orders(tmp_path):
@@ -356,6 +389,23 @@ def test_error_non_finite_l2(tmp_path):
         read_planning_run(_dump(tmp_path / 'r.pkl', samples))
 
 
+def test_error_metric_not_a_number(tmp_path):
+    samples = _samples()
+    samples[2]['plan_L2_1s'] = None  # float(None): TypeError
+    samples[5]['plan_obj_col_3s'] = 'n/a'  # float('n/a'): ValueError
+    with pytest.raises(
+            PlanningTailsError,
+            match=r"r.pkl: sample 2 metric_results\['plan_L2_1s'\] is not "
+            r'a number \(NoneType\)'):
+        read_planning_run(_dump(tmp_path / 'r.pkl', samples))
+    samples[2]['plan_L2_1s'] = 0.1
+    with pytest.raises(
+            PlanningTailsError,
+            match=r"sample 5 metric_results\['plan_obj_col_3s'\] is not a "
+            r'number \(str\)'):
+        read_planning_run(_dump(tmp_path / 'r.pkl', samples))
+
+
 def test_error_info_of_another_split(tmp_path):
     run = _dump(tmp_path / 'r.pkl', _samples())
     base = _dump(tmp_path / 'b.pkl', _samples())
@@ -377,6 +427,22 @@ def test_error_info_of_another_split(tmp_path):
         tails.analyse_runs([run], baseline=base, info=flags, num_samples=10)
     with pytest.raises(PlanningTailsError, match='needs the val info file'):
         tails.analyse_runs([run], baseline=base)
+
+
+def test_error_info_without_a_field(tmp_path):
+    path = tmp_path / 'val.pkl'
+    infos = [dict(token='t0', scene_token='s0', timestamp=1), 'not a dict']
+    with open(path, 'wb') as f:
+        pickle.dump(dict(infos=infos), f, protocol=2)
+    with pytest.raises(
+            PlanningTailsError,
+            match=r"val.pkl: info 1 has no 'timestamp' \(expected the val "
+            'infos'):
+        tails.read_sample_index(str(path))
+    with open(path, 'wb') as f:
+        pickle.dump(dict(infos=infos[:1] + [dict(timestamp=2)]), f)
+    with pytest.raises(PlanningTailsError, match="info 1 has no 'token'"):
+        tails.read_sample_index(str(path))
 
 
 def test_error_info_file_of_another_kind(tmp_path):
@@ -406,13 +472,23 @@ def test_bench2drive_frames_give_folder_frame_tokens(tmp_path):
     with open(path, 'wb') as f:
         pickle.dump(frames[:1], f, protocol=2)
     assert tails.read_sample_index(str(path)).tokens == ['clipA_0']
+    # Read as Bench2Drive's by its first frame: a later frame without a
+    # folder is named, not taken for another kind of file.
+    with open(path, 'wb') as f:
+        pickle.dump(frames[:2] + [dict(frame_idx=9)], f, protocol=2)
+    with pytest.raises(
+            tails.PlanningTailsError,
+            match=r"b2d_infos_val.pkl: info 2 has no 'folder'"):
+        tails.read_sample_index(str(path))
 
 
 def test_gt_counts_need_every_sample(tmp_path):
     """A run keeps per-sample GT counts only when every sample has them."""
     samples = _samples()
-    assert read_planning_run(_dump(tmp_path / 'all.pkl',
-                                   samples)).gt_counts.shape == (21, 2)
+    run = read_planning_run(_dump(tmp_path / 'all.pkl', samples))
+    assert run.gt_counts.shape == (21, 2)
+    # Printed runs stay short: the counts are left out of the repr.
+    assert 'gt_counts=' not in repr(run) and 'box_col=' in repr(run)
     del samples[4]['gt_pedestrian']
     assert read_planning_run(_dump(tmp_path / 'some.pkl',
                                    samples)).gt_counts is None
