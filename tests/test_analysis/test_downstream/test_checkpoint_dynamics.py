@@ -18,8 +18,8 @@ import pytest
 import torch
 
 from projects.paver.analysis.downstream.checkpoint_dynamics import (
-    CheckpointDynamicsError, analyse_chain, format_dynamics, groups_of,
-    is_buffer, read_chain_entry, write_dynamics)
+    GROUPS, CheckpointDynamicsError, analyse_chain, compare_entries,
+    format_dynamics, groups_of, is_buffer, read_chain_entry, write_dynamics)
 from projects.paver.transfer import EXPORT_FORMAT, TARGETS, expected_keys
 from tests.conftest import run_tool
 
@@ -190,6 +190,10 @@ def test_mmcv1_downstream_with_module_prefix(tmp_path):
     entry = read_chain_entry(path)
     assert entry.kind == 'encoder' and entry.mask_token is None
     assert entry.label == 'epoch_30'  # the file stem unless given
+    # Module-level groups unless asked per layer.
+    ref = read_chain_entry(
+        _runner_ckpt(tmp_path / 'epoch_0.pth', _reference(), 0))
+    assert list(compare_entries(entry, ref)) == list(GROUPS) + ['all']
     assert read_chain_entry(path, 'VAD e30').label == 'VAD e30'
     assert list(entry.params) == [k for k in encoder if not is_buffer(k)]
     assert entry.num_buffers == 2
@@ -383,6 +387,15 @@ def test_a_chain_without_a_group_and_mask_token_at_first(tmp_path):
     ]
 
 
+def test_an_export_of_an_unknown_target_keeps_its_names(tmp_path):
+    path = _export(tmp_path / 'e.pth', _perturbed())
+    ckpt = torch.load(path)
+    ckpt['meta']['target'] = 'a-later-model'
+    torch.save(ckpt, path)
+    entry = read_chain_entry(path)
+    assert entry.kind == 'export' and len(entry.params) == 10
+
+
 def test_a_two_checkpoint_chain_written_twice(tmp_path):
     """One comparison is enough for the files, and writing into the same
     folder again replaces them."""
@@ -410,5 +423,8 @@ def test_a_group_set_to_zero_has_no_cosine(tmp_path):
     assert (row['tensors_changed'], row['tensors']) == (3, 3)
     assert row['rel_l2'] == 1.0 and math.isnan(row['cosine'])
     assert not math.isnan(groups['all']['cosine'])
+    # From the zeroed group to the reference: no norm to be relative to.
+    row = analyse_chain(paths[::-1])['comparisons'][0]['groups']['embeddings']
+    assert math.isnan(row['rel_l2']) and math.isnan(row['cosine'])
     assert [g for g, r in groups.items()
             if r['tensors_changed']] == ['embeddings', 'all']

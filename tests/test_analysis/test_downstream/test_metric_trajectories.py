@@ -423,9 +423,10 @@ def test_structure_of_few_checkpoints():
     ])
     with pytest.raises(ValueError, match='only 1 checkpoints have all of'):
         metric_structure(one, ['plan_L2_avg', 'EPA_car'], collision=None)
+    # (plan_L2_avg's standard deviation is exactly 1: not a flat metric.)
     two = MetricTable.from_checkpoints([
         CheckpointMetrics('a', n, {
-            'plan_L2_avg': 1.0 + n,
+            'plan_L2_avg': 1.0 + 2 * n,
             'EPA_car': 0.5 - n
         }) for n in range(2)
     ])

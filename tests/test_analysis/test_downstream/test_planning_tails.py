@@ -162,6 +162,7 @@ def test_worst_count_rounds_up_exactly():
     assert tails.worst_count(100, 20) == 20
     assert tails.worst_count(10, 0) == 0
     assert tails.worst_count(50, 1) == 1
+    assert tails.worst_count(0, 20) == 1  # at least one sample
 
 
 def test_ties_keep_dataset_order(tmp_path):
@@ -475,7 +476,13 @@ def test_bench2drive_frames_give_folder_frame_tokens(tmp_path):
     # Read as Bench2Drive's by its first frame: a later frame without a
     # folder is named, not taken for another kind of file.
     with open(path, 'wb') as f:
-        pickle.dump(frames[:2] + [dict(frame_idx=9)], f, protocol=2)
+        pickle.dump(frames[:2] + [dict(frame_idx=9), 'frame'], f, protocol=2)
+    with pytest.raises(
+            tails.PlanningTailsError,
+            match=r"b2d_infos_val.pkl: info 2 has no 'folder'"):
+        tails.read_sample_index(str(path))
+    with open(path, 'wb') as f:
+        pickle.dump(frames[:2] + ['frame'], f, protocol=2)
     with pytest.raises(
             tails.PlanningTailsError,
             match=r"b2d_infos_val.pkl: info 2 has no 'folder'"):
@@ -524,3 +531,8 @@ def test_compare_runs_defaults_to_1000_resamples(tmp_path):
         a, b, scenes, num_samples=1000)
     assert tails.compare_runs(a, b, scenes) != tails.compare_runs(
         a, b, scenes, num_samples=999)
+    # Seed 0 by default.
+    assert tails.compare_runs(a, b, scenes) == tails.compare_runs(
+        a, b, scenes, seed=0)
+    assert tails.compare_runs(a, b, scenes) != tails.compare_runs(
+        a, b, scenes, seed=1)

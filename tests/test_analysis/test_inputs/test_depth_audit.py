@@ -128,10 +128,11 @@ def test_metric_definitions_by_hand():
     assert (m['delta1'], m['delta2'], m['delta3']) == (0.0, 0.5, 0.75)
     assert m['abs_rel'] == pytest.approx((0.5 + 1 / 3 + 0.8 + 1.2) / 4)
     # The thresholds are strict: a ratio of exactly 1.25^3 (1.953125, exact
-    # in binary) is outside delta3, as 1.25^2 is outside delta2.
+    # in binary) is outside delta3, as 1.25^2 is outside delta2 and 1.25
+    # outside delta1.
     edge = audit.depth_statistics(
-        np.array([1.953125, 1.5625]), np.array([1.0, 1.0]))
-    assert edge[5:].tolist() == [0.0, 0.0, 1.0]
+        np.array([1.953125, 1.5625, 1.25]), np.array([1.0, 1.0, 1.0]))
+    assert edge[5:].tolist() == [0.0, 1.0, 2.0]
     g = np.log(pred / gt)
     assert m['silog'] == pytest.approx(100 * np.sqrt(np.var(g)))
     assert np.isnan(audit.metrics_from_sums(np.zeros(8))['abs_rel'])
@@ -168,6 +169,12 @@ def test_projection_keeps_the_nearest_point_per_pixel():
         lidar, shifted, K, (H, W))
     assert (rows_t.tolist(), cols_t.tolist()) == ([20], [10])
     assert depth_t == pytest.approx([3.0])
+    # Rows 0 .. H - 1 and columns 0 .. W - 1 only.
+    edges = np.linalg.inv(K) @ np.array([[10, W, 10, W - 1],
+                                         [H, 20, H - 1, 20], [1, 1, 1, 1]])
+    rows, cols, _ = audit.project_lidar_depth((edges * 5.0).T @ FORWARD.T,
+                                              lidar2cam, K, (H, W))
+    assert (rows.tolist(), cols.tolist()) == ([20, H - 1], [W - 1, 10])
     # Pixel-centre sampling: image point (10.5, 20.5) is pixel (10, 20).
     centre = np.linalg.inv(K) @ np.array([10.5, 20.5, 1.0]) * 6.0
     rows, cols, _ = audit.project_lidar_depth(
@@ -323,6 +330,23 @@ def test_valid_range_and_distance_bins_at_their_edges():
         (0.1 + 0.1 + 2.0 + 5 / 75 + 0) / 5)
 
 
+def test_one_lidar_pixel_and_none_in_range():
+    info, points, source, step = _one_camera_frame([4.0], lambda d: 1.1 * d)
+    frame = audit._frame_sums(info, points, source,
+                              np.asarray(audit.DISTANCE_BINS))
+    report = audit._report([frame], step.cameras, step,
+                           list(audit.DISTANCE_BINS), 20, 0, 'here')
+    assert report['per_camera']['CAM_FRONT']['coverage'] == 1.0
+    info, points, source, step = _one_camera_frame([90.0], lambda d: d)
+    frame = audit._frame_sums(info, points, source,
+                              np.asarray(audit.DISTANCE_BINS))
+    with pytest.raises(
+            audit.DepthAuditError,
+            match=r'here: no LiDAR pixel within \[0.1, 80.0\] m has a depth'):
+        audit._report([frame], step.cameras, step, list(audit.DISTANCE_BINS),
+                      20, 0, 'here')
+
+
 def test_distance_bins_are_the_documented_ones():
     assert audit.DISTANCE_BINS == (0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0,
                                    40.0, 50.0, 60.0, 70.0, 80.0)
@@ -361,9 +385,10 @@ def test_table_rows_and_progress(tiny_frames, capsys, monkeypatch):
     # Every second sample: the second only.
     audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20, log_every=2)
     assert capsys.readouterr().out.splitlines()[-1:] == ['2 / 2 samples']
-    # No progress lines unless asked for.
-    audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20)
+    # No progress lines unless asked for; 1000 resamples, seed 0 by default.
+    quiet = audit.run_depth_audit(_config(tiny_frames))
     assert ' samples' not in capsys.readouterr().out
+    assert (quiet['num_bootstrap'], quiet['seed']) == (1000, 0)
     lines = audit.format_depth_audit(report).splitlines()
     for key in audit.METRICS:
         low, high = report[f'{key}_ci']
