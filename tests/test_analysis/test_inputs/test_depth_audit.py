@@ -14,6 +14,7 @@ import os
 import os.path as osp
 import pickle
 import sys
+import warnings
 
 import cv2
 import numpy as np
@@ -135,7 +136,16 @@ def test_metric_definitions_by_hand():
     assert edge[5:].tolist() == [0.0, 1.0, 2.0]
     g = np.log(pred / gt)
     assert m['silog'] == pytest.approx(100 * np.sqrt(np.var(g)))
-    assert np.isnan(audit.metrics_from_sums(np.zeros(8))['abs_rel'])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # no 0 / 0 on the way
+        assert np.isnan(audit.metrics_from_sums(np.zeros(8))['abs_rel'])
+    one = audit.metrics_from_sums(
+        audit.depth_statistics(np.array([1.1]), np.array([1.0])))
+    assert one['abs_rel'] == pytest.approx(0.1) and one['delta1'] == 1.0
+    # Three equal log ratios: their variance rounds to -5.6e-17, read as 0.
+    three = np.full(3, 3.0)
+    assert audit.metrics_from_sums(audit.depth_statistics(
+        2.0 * three, three))['silog'] == 0.0
 
 
 def test_projection_keeps_the_nearest_point_per_pixel():
@@ -175,6 +185,11 @@ def test_projection_keeps_the_nearest_point_per_pixel():
     rows, cols, _ = audit.project_lidar_depth((edges * 5.0).T @ FORWARD.T,
                                               lidar2cam, K, (H, W))
     assert (rows.tolist(), cols.tolist()) == ([20, H - 1], [W - 1, 10])
+    # Points nearer than 0.1 m (the default min_depth) are left out.
+    near = np.linalg.inv(K) @ np.array([[10, 12], [20, 20], [1, 1]])
+    rows, cols, _ = audit.project_lidar_depth(
+        (near * np.array([0.05, 0.1])).T @ FORWARD.T, lidar2cam, K, (H, W))
+    assert (rows.tolist(), cols.tolist()) == ([20], [12])
     # Pixel-centre sampling: image point (10.5, 20.5) is pixel (10, 20).
     centre = np.linalg.inv(K) @ np.array([10.5, 20.5, 1.0]) * 6.0
     rows, cols, _ = audit.project_lidar_depth(
@@ -253,6 +268,12 @@ def test_depth_map_of_another_size_names_both(tiny_frames):
             audit.DepthAuditError,
             match=r'CAM_BACK_1.depth.png is 24 x 30 .* is 48 x 64'):
         audit.run_depth_audit(_config(tiny_frames, image_size=None))
+    # With the config's image_size too: 24 / 48 and 30 / 64 are no one
+    # rescale of the image.
+    with pytest.raises(
+            audit.DepthAuditError,
+            match=r'CAM_BACK_1.depth.png is 24 x 30 .* is 48 x 64'):
+        audit.run_depth_audit(_config(tiny_frames))
     # A uniform rescale of the image (half size) is read.
     cv2.imwrite(path, np.full((24, 32), 5000, np.uint16))
     half = audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20)
@@ -382,9 +403,13 @@ def test_table_rows_and_progress(tiny_frames, capsys, monkeypatch):
     ]
     # Each progress line is flushed as it is printed (seen live in a pipe).
     assert live.flushed[-2:] == ['1 / 2 samples\n', '2 / 2 samples\n']
-    # Every second sample: the second only.
+    # Every second sample: the second only; every third: none of two.
     audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20, log_every=2)
     assert capsys.readouterr().out.splitlines()[-1:] == ['2 / 2 samples']
+    audit.run_depth_audit(_config(tiny_frames), num_bootstrap=20, log_every=3)
+    assert ' samples' not in capsys.readouterr().out
+    with pytest.raises(audit.DepthAuditError, match='has no sample to audit'):
+        audit.run_depth_audit(_config(tiny_frames), max_samples=0)
     # No progress lines unless asked for; 1000 resamples, seed 0 by default.
     quiet = audit.run_depth_audit(_config(tiny_frames))
     assert ' samples' not in capsys.readouterr().out
