@@ -185,6 +185,9 @@ def test_numbers_the_shapes_do_not_state():
     spec = TARGETS['vad-tiny'].spec
     head_only = _keys_without(spec, 'img_backbone.')
     assert infer_spec(head_only).depth == 50
+    # Without bev_embedding (the BEV size from the positional encoding) the
+    # channel count is 256.
+    assert infer_spec(_keys_without(spec, 'bev_embedding')).embed_dims == 256
     no_layers = {k: s for k, s in head_only.items() if '.layers.' not in k}
     assert infer_spec(no_layers).num_layers == 0
     odd = dict(expected_keys(spec))
@@ -265,6 +268,12 @@ def test_format_problems_default_and_custom_labels():
         'differ:', '  k0: checkpoint [1], model [2]'
     ]
     assert 'missing' not in text  # kinds without a title are left out
+    # 20 keys listed by default: exactly 20 all, 21 the last counted.
+    for n, last in ((20, '  k19: shape [1]'), (21, '  ... and 1 more')):
+        lines = format_problems(
+            dict(unexpected=[(f'k{i}', (1, ))
+                             for i in range(n)])).splitlines()
+        assert (len(lines), lines[-1]) == (21 + (n > 20), last), n
 
 
 def test_group_table_and_its_ascii_table():

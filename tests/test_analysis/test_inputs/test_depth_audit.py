@@ -352,11 +352,16 @@ def test_valid_range_and_distance_bins_at_their_edges():
 
 
 def test_one_lidar_pixel_and_none_in_range():
-    info, points, source, step = _one_camera_frame([4.0], lambda d: 1.1 * d)
-    frame = audit._frame_sums(info, points, source,
-                              np.asarray(audit.DISTANCE_BINS))
+    # One pixel, predicted exactly: a report (abs_rel 0), coverage 1.
+    _, _, _, step = _one_camera_frame([4.0], lambda d: d)
+    one = audit.depth_statistics(np.array([2.0]), np.array([2.0]))
+    bins = np.zeros((len(audit.DISTANCE_BINS) - 1, 8))
+    bins[0] = one
+    frame = audit.FrameDepth('t0', 's0', np.stack([one, np.zeros(8)]),
+                             np.array([1.0, 0.0]), bins)
     report = audit._report([frame], step.cameras, step,
                            list(audit.DISTANCE_BINS), 20, 0, 'here')
+    assert (report['num_pixels'], report['abs_rel']) == (1, 0.0)
     assert report['per_camera']['CAM_FRONT']['coverage'] == 1.0
     info, points, source, step = _one_camera_frame([90.0], lambda d: d)
     frame = audit._frame_sums(info, points, source,
@@ -415,6 +420,10 @@ def test_table_rows_and_progress(tiny_frames, capsys, monkeypatch):
     assert ' samples' not in capsys.readouterr().out
     assert (quiet['num_bootstrap'], quiet['seed']) == (1000, 0)
     lines = audit.format_depth_audit(report).splitlines()
+    # 2 x 6 x 172 pixels, 172 of the 192 LiDAR pixels of each map.
+    assert lines[0] == ('Pseudo-LiDAR depth against LiDAR: 2 frames, 2 '
+                        'scenes, 2064 pixels (LiDAR depth 0.1-80 m; coverage '
+                        '89.6 % of the LiDAR pixels)')
     for key in audit.METRICS:
         low, high = report[f'{key}_ci']
         assert (f'{key:<8} {report[key]:9.4f}   [{low:.4f}, {high:.4f}]'
