@@ -180,8 +180,9 @@ def test_projection_keeps_the_nearest_point_per_pixel():
     assert (rows_t.tolist(), cols_t.tolist()) == ([20], [10])
     assert depth_t == pytest.approx([3.0])
     # Rows 0 .. H - 1 and columns 0 .. W - 1 only.
-    edges = np.linalg.inv(K) @ np.array([[10, W, 10, W - 1],
-                                         [H, 20, H - 1, 20], [1, 1, 1, 1]])
+    edges = np.linalg.inv(K) @ np.array([[10, W, -1, 10, 10, W - 1],
+                                         [H, 20, 20, -1, H - 1, 20],
+                                         [1, 1, 1, 1, 1, 1]])
     rows, cols, _ = audit.project_lidar_depth((edges * 5.0).T @ FORWARD.T,
                                               lidar2cam, K, (H, W))
     assert (rows.tolist(), cols.tolist()) == ([20, H - 1], [W - 1, 10])
@@ -224,6 +225,8 @@ def test_depth_times_1_1_gives_abs_rel_0_1(tiny_frames):
     assert set(report['per_camera']) == set(VAD_CAMERA_ORDER)
     assert all(c['num_pixels'] == 2 * per_cam
                for c in report['per_camera'].values())
+    assert [(b['low'], b['high']) for b in report['by_distance']
+            ] == list(zip(audit.DISTANCE_BINS, audit.DISTANCE_BINS[1:]))
     near = report['by_distance'][0]
     assert (near['low'], near['high']) == (0.0, 5.0) and near['num_pixels'] > 0
     assert sum(b['num_pixels']
