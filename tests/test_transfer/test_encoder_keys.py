@@ -174,6 +174,12 @@ def test_bev_size_without_the_positional_encoding():
     keys = _keys_without(square, 'positional_encoding')
     assert keys['pts_bbox_head.bev_embedding.weight'] == (10000, 256)
     assert infer_spec(keys) == square
+    # One of the two embeddings alone is not read either.
+    no_col = {
+        k: s
+        for k, s in expected_keys(square).items() if 'col_embed' not in k
+    }
+    assert infer_spec(no_col) == square
     wide = EncoderSpec(50, 40, 3, 1, (3, ))
     assert infer_spec(_keys_without(wide, 'positional_encoding')) is None
 
@@ -192,6 +198,9 @@ def test_numbers_the_shapes_do_not_state():
     assert infer_spec(no_layers).num_layers == 0
     odd = dict(expected_keys(spec))
     odd['img_neck.lateral_convs.0.conv.weight'] = (256, 300, 1, 1)
+    assert infer_spec(odd).backbone_out_indices == (-1, )
+    # 4096 = 256 x 2^4 would be a fifth stage, which a ResNet lacks.
+    odd['img_neck.lateral_convs.0.conv.weight'] = (256, 4096, 1, 1)
     assert infer_spec(odd).backbone_out_indices == (-1, )
 
 
