@@ -69,15 +69,17 @@ def test_a_changed_row_is_named():
 
 
 def test_partial_config_leaves_rows_unknown():
+    pre = dict(
+        mean=list(BGR_STD1.mean), std=list(BGR_STD1.std), bgr_to_rgb=True)
     contract = contract_from_paver_config(
-        dict(
-            model=dict(
-                data_preprocessor=dict(
-                    mean=list(BGR_STD1.mean),
-                    std=list(BGR_STD1.std),
-                    bgr_to_rgb=False))))
-    assert contract['img_norm'] == BGR_STD1.to_meta()
+        dict(model=dict(data_preprocessor=pre)))
+    assert contract['img_norm'] == dict(BGR_STD1.to_meta(), to_rgb=True)
     assert contract['bev_h'] is None and contract['img_scale'] is None
+    # Without bgr_to_rgb: mmdet's Det3DDataPreprocessor default, BGR kept.
+    del pre['bgr_to_rgb']
+    contract = contract_from_paver_config(
+        dict(model=dict(data_preprocessor=pre)))
+    assert contract['img_norm'] == BGR_STD1.to_meta()
     assert contract_from_paver_config({})['img_norm'] is None
 
 
@@ -85,8 +87,13 @@ def test_padded_size_and_norms():
     assert padded_size(0.4, 32) == (640, 384)
     assert padded_size(0.8, 32) == (1280, 736)
     assert padded_size(1.0, 32) == (1600, 928)
-    assert IMAGENET_RGB.to_rgb and not BGR_STD1.to_rgb
-    assert IMAGENET_RGB.mean == BGR_STD1.mean[::-1]
+    # SPEC.md's numbers: the method's BGR std 1 and ImageNet RGB.
+    assert BGR_STD1.to_meta() == dict(
+        mean=[103.53, 116.28, 123.675], std=[1.0, 1.0, 1.0], to_rgb=False)
+    assert IMAGENET_RGB.to_meta() == dict(
+        mean=[123.675, 116.28, 103.53],
+        std=[58.395, 57.12, 57.375],
+        to_rgb=True)
 
 
 def test_camera_order_follows_the_dataset_type():

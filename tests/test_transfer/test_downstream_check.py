@@ -178,6 +178,15 @@ def test_rows_a_vad_config_states_otherwise_or_leaves_out(tmp_path):
     assert rows['img_scale'] == 1.0
     assert rows['img_padded_size'] == [1600, 928]
     assert rows['fpn_add_extra_convs'] is False
+    # NormalizeMultiviewImage without to_rgb: its default, True.
+    norm, = [
+        s for s in cfg['data']['train']['pipeline']
+        if s['type'] == 'NormalizeMultiviewImage'
+    ]
+    norm.pop('to_rgb', None)
+    assert contract_from_mmcv1_config(cfg)['img_norm']['to_rgb'] is True
+    norm['to_rgb'] = False
+    assert contract_from_mmcv1_config(cfg)['img_norm']['to_rgb'] is False
 
 
 def test_matching_pair_exits_0(exports, tmp_path):

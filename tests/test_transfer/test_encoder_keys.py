@@ -222,6 +222,11 @@ def test_spec_from_a_vad_style_config():
             transformer=dict(
                 encoder=dict(num_layers=3, transformerlayers=layer))))
     assert spec_from_model_cfg(cfg) == TARGETS['vad-tiny'].spec
+    # Per-layer configs (a list): the first layer's numbers are read.
+    enc = cfg['pts_bbox_head']['transformer']['encoder']
+    enc['transformerlayers'] = [layer, dict(layer, feedforward_channels=64)]
+    assert spec_from_model_cfg(cfg) == TARGETS['vad-tiny'].spec
+    enc['transformerlayers'] = layer
     # Without feedforward_channels the FFN is twice the embedding, as in
     # VAD's configs (_ffn_dim_ = 2 * _dim_); without a depth, ResNet-50.
     del layer['feedforward_channels'], cfg['img_backbone']['depth']
