@@ -254,6 +254,17 @@ def test_unreadable_configs_get_a_clear_error(exports, tmp_path):
     with pytest.raises(DownstreamConfigError) as no_model_dict:
         contract_from_mmcv1_config(dict.fromkeys(names[::-1], 0), 'c.py')
     assert str(no_model_dict.value).endswith(f'top-level names: {names[:12]}')
+    # A model whose encoder numbers are of the wrong type: named, not a
+    # traceback.
+    odd = dict(
+        model=dict(
+            pts_bbox_head=dict(
+                bev_h=[100], bev_w=100, transformer=dict(encoder={}))))
+    with pytest.raises(
+            DownstreamConfigError,
+            match=r'c.py: the model has no BEV encoder this tool reads .*'
+            r'TypeError: int\(\) argument'):
+        contract_from_mmcv1_config(odd, 'c.py')
     broken = tmp_path / 'broken.py'
     broken.write_text('model = dict(\n  type="VAD",\n')
     with pytest.raises(

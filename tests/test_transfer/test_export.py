@@ -107,6 +107,19 @@ def test_meta_values_are_copied_only_when_built_in():
     assert _plain([1, object()]) is None
 
 
+def test_config_name_from_the_first_non_empty_text():
+    """The config stem: ``config_name``, else mmengine's
+    ``experiment_name`` without its ``_{date}_{time}``."""
+    from projects.paver.transfer.export import _config_name
+    run = 'paver_vad-tiny_20250101_120000'
+    assert _config_name(dict(experiment_name=run)) == 'paver_vad-tiny'
+    assert _config_name(dict(config_name='a', experiment_name=run)) == 'a'
+    for bad in ('', 5, None):
+        assert _config_name(dict(config_name=bad,
+                                 experiment_name=run)) == 'paver_vad-tiny'
+    assert _config_name({}) is None
+
+
 @pytest.mark.parametrize('target', ['vad-tiny', 'vad-base'])
 def test_export_has_exactly_spec_keys_and_reads_weights_only(
         target, sources, tmp_path, capsys):
@@ -163,6 +176,9 @@ def test_export_has_exactly_spec_keys_and_reads_weights_only(
     assert f'{len(expected)} tensors identical' in printed
     assert f'wrote {out} ({os.path.getsize(out) / 2**20:.1f} MiB)' in printed
     assert 'paver_head (4)' in printed
+    lines = printed.splitlines()
+    assert f'  config  : {CONFIG_STEM}' in lines
+    assert f"  norm    : {meta['image_normalisation']}" in lines
 
 
 def test_target_is_inferred_and_an_export_re_exports(sources, tmp_path):
