@@ -1,5 +1,6 @@
 """projects.paver.transfer.contract: the numbers beyond the keys, read from
 every PAVER config and compared with the downstream targets."""
+import dataclasses
 import os.path as osp
 
 import pytest
@@ -81,12 +82,18 @@ def test_partial_config_leaves_rows_unknown():
         dict(model=dict(data_preprocessor=pre)))
     assert contract['img_norm'] == BGR_STD1.to_meta()
     assert contract_from_paver_config({})['img_norm'] is None
+    # A mean without a std is no normalisation.
+    del pre['std']
+    assert contract_from_paver_config(
+        dict(model=dict(data_preprocessor=pre)))['img_norm'] is None
 
 
 def test_padded_size_and_norms():
     assert padded_size(0.4, 32) == (640, 384)
     assert padded_size(0.8, 32) == (1280, 736)
     assert padded_size(1.0, 32) == (1600, 928)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        BGR_STD1.to_rgb = True  # shared constants
     # SPEC.md's numbers: the method's BGR std 1 and ImageNet RGB.
     assert BGR_STD1.to_meta() == dict(
         mean=[103.53, 116.28, 123.675], std=[1.0, 1.0, 1.0], to_rgb=False)

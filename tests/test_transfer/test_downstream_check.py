@@ -187,6 +187,17 @@ def test_rows_a_vad_config_states_otherwise_or_leaves_out(tmp_path):
     assert contract_from_mmcv1_config(cfg)['img_norm']['to_rgb'] is True
     norm['to_rgb'] = False
     assert contract_from_mmcv1_config(cfg)['img_norm']['to_rgb'] is False
+    # A std without a mean is no normalisation (nor is a top-level
+    # img_norm_cfg read then).
+    del norm['mean']
+    cfg.pop('img_norm_cfg', None)
+    assert contract_from_mmcv1_config(cfg)['img_norm'] is None
+    # VAD's PerceptionTransformer and BEVFormerEncoder defaults: CAN bus
+    # on, 4 points per pillar.
+    del transformer['use_can_bus'], transformer['encoder'][
+        'num_points_in_pillar']
+    rows = contract_from_mmcv1_config(cfg)
+    assert (rows['use_can_bus'], rows['num_points_in_pillar']) == (True, 4)
 
 
 def test_matching_pair_exits_0(exports, tmp_path):
@@ -265,6 +276,12 @@ def test_unreadable_configs_get_a_clear_error(exports, tmp_path):
             match=r'c.py: the model has no BEV encoder this tool reads .*'
             r'TypeError: int\(\) argument'):
         contract_from_mmcv1_config(odd, 'c.py')
+    odd['model']['pts_bbox_head']['bev_h'] = 'a hundred'
+    with pytest.raises(DownstreamConfigError, match='ValueError: invalid'):
+        contract_from_mmcv1_config(odd, 'c.py')
+    with pytest.raises(
+            DownstreamConfigError, match='KeyError: .*has no pts_bbox_head'):
+        contract_from_mmcv1_config(dict(model=dict(type='VAD')), 'c.py')
     broken = tmp_path / 'broken.py'
     broken.write_text('model = dict(\n  type="VAD",\n')
     with pytest.raises(

@@ -91,6 +91,17 @@ def test_verify_file_names_missing_and_extra_keys(tmp_path):
     assert verify_file(
         path, dict(state_dict=dict(a=torch.ones(1), c=torch.ones(1)),
                    meta={})) == 2
+    # At most ten keys of each kind are named.
+    many = {f'k{i:02d}': torch.ones(1) for i in range(11)}
+    torch.save(dict(state_dict=many, meta={}), path)
+    with pytest.raises(CheckpointWriteError) as listed:
+        verify_file(path, dict(state_dict=dict(a=torch.ones(1)), meta={}))
+    extra = sorted(many)[:10]
+    assert str(listed.value).endswith(f"missing ['a'], extra {extra}")
+    torch.save(dict(state_dict={}, meta={}), path)
+    with pytest.raises(CheckpointWriteError) as listed:
+        verify_file(path, dict(state_dict=many, meta={}))
+    assert str(listed.value).endswith(f'missing {extra}, extra []')
 
 
 def test_meta_values_are_copied_only_when_built_in():
@@ -105,6 +116,23 @@ def test_meta_values_are_copied_only_when_built_in():
     assert _plain(torch.tensor(3)) is None
     assert _plain(dict(a=1)) is None
     assert _plain([1, object()]) is None
+
+
+def test_contract_rows_a_partial_config_leaves_out_come_from_the_spec():
+    from projects.paver.transfer.export import (_pretraining_contract,
+                                                format_contract_check)
+    spec = TARGETS['vad-tiny'].spec
+    rows = _pretraining_contract({}, {}, spec)
+    assert (rows['bev_h'], rows['num_levels']) == (100, 1)
+    assert rows['img_norm'] is None  # an input row: unknown, not guessed
+    # An export's own contract is taken as it is.
+    own = dict(bev_h=7)
+    assert _pretraining_contract(dict(contract=own), {}, spec) == own
+    # A contract check of a target this version does not know: no lines.
+    assert format_contract_check(
+        dict(
+            contract_check=dict(mismatched=['bev_h']),
+            target='a-later-model')) == []
 
 
 def test_config_name_from_the_first_non_empty_text():
@@ -177,6 +205,10 @@ def test_export_has_exactly_spec_keys_and_reads_weights_only(
     assert f'wrote {out} ({os.path.getsize(out) / 2**20:.1f} MiB)' in printed
     assert 'paver_head (4)' in printed
     lines = printed.splitlines()
+    assert '  kind    : full PAVER pretraining checkpoint; epoch 2, iter 3518' \
+        in lines
+    assert '  dropped : paver_head (4); not copied: optimizer, ' \
+        'param_schedulers, message_hub' in lines
     assert f'  config  : {CONFIG_STEM}' in lines
     assert f"  norm    : {meta['image_normalisation']}" in lines
 
