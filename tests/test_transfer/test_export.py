@@ -205,8 +205,8 @@ def test_export_has_exactly_spec_keys_and_reads_weights_only(
     assert f'wrote {out} ({os.path.getsize(out) / 2**20:.1f} MiB)' in printed
     assert 'paver_head (4)' in printed
     lines = printed.splitlines()
-    assert '  kind    : full PAVER pretraining checkpoint; epoch 2, iter 3518' \
-        in lines
+    assert ('  kind    : full PAVER pretraining checkpoint; epoch 2, '
+            'iter 3518') in lines
     assert '  dropped : paver_head (4); not copied: optimizer, ' \
         'param_schedulers, message_hub' in lines
     assert f'  config  : {CONFIG_STEM}' in lines
