@@ -82,6 +82,16 @@ def test_partial_config_leaves_rows_unknown():
         dict(model=dict(data_preprocessor=pre)))
     assert contract['img_norm'] == BGR_STD1.to_meta()
     assert contract_from_paver_config({})['img_norm'] is None
+    # A scale-pad step without size_divisor pads as the transform does.
+    import inspect
+
+    from projects.paver.datasets.transforms import PaverMultiViewScalePad
+    default = inspect.signature(
+        PaverMultiViewScalePad).parameters['size_divisor'].default
+    assert default == 32
+    step = dict(type='PaverMultiViewScalePad', scale=0.4)
+    rows = contract_from_paver_config(dict(train_pipeline=[step]))
+    assert rows['img_padded_size'] == list(padded_size(0.4, default))
     # A mean without a std is no normalisation.
     del pre['std']
     assert contract_from_paver_config(

@@ -227,6 +227,12 @@ def test_spec_from_a_vad_style_config():
     enc['transformerlayers'] = [layer, dict(layer, feedforward_channels=64)]
     assert spec_from_model_cfg(cfg) == TARGETS['vad-tiny'].spec
     enc['transformerlayers'] = layer
+    # Only the temporal self-attention stated: the spatial cross-attention
+    # has BEVFormer's defaults (8 heads, 8 points).
+    only_tsa = dict(layer, attn_cfgs=[dict(num_points=4)])
+    enc['transformerlayers'] = only_tsa
+    assert spec_from_model_cfg(cfg) == TARGETS['vad-tiny'].spec
+    enc['transformerlayers'] = layer
     # Without feedforward_channels the FFN is twice the embedding, as in
     # VAD's configs (_ffn_dim_ = 2 * _dim_); without a depth, ResNet-50.
     del layer['feedforward_channels'], cfg['img_backbone']['depth']

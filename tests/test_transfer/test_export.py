@@ -1,5 +1,6 @@
 """projects.paver.transfer.export: exact key set, plain file, refusals,
 atomic write, and the real-frame round trip into a freshly built encoder."""
+import fractions
 import hashlib
 import os
 import os.path as osp
@@ -91,6 +92,21 @@ def test_verify_file_names_missing_and_extra_keys(tmp_path):
     assert verify_file(
         path, dict(state_dict=dict(a=torch.ones(1), c=torch.ones(1)),
                    meta={})) == 2
+    # Read back as weights only: a pickled object is refused, named.
+    torch.save(dict(state_dict={}, meta={'x': fractions.Fraction(1, 3)}), path)
+    with pytest.raises(
+            CheckpointWriteError,
+            match=r'written.pth: torch.load\(weights_only=True\) failed'):
+        verify_file(path, dict(state_dict={}, meta={}))
+    # The same values in another dtype differ.
+    torch.save(
+        dict(state_dict=dict(a=torch.ones(1, dtype=torch.float64)), meta={}),
+        path)
+    with pytest.raises(
+            CheckpointWriteError,
+            match=r're-read tensor a differs \(torch.float64 \[1\] vs '
+            r'torch.float32 \[1\]\)'):
+        verify_file(path, dict(state_dict=dict(a=torch.ones(1)), meta={}))
     # At most ten keys of each kind are named.
     many = {f'k{i:02d}': torch.ones(1) for i in range(11)}
     torch.save(dict(state_dict=many, meta={}), path)
@@ -128,6 +144,10 @@ def test_contract_rows_a_partial_config_leaves_out_come_from_the_spec():
     # An export's own contract is taken as it is.
     own = dict(bev_h=7)
     assert _pretraining_contract(dict(contract=own), {}, spec) == own
+    # An unparsable config text is no config.
+    from projects.paver.transfer.export import _source_config
+    assert _source_config(dict(cfg='model = dict(')) is None
+    assert _source_config(dict(cfg='a = 1'))['a'] == 1
     # A contract check of a target this version does not know: no lines.
     assert format_contract_check(
         dict(
