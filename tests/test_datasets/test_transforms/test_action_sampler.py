@@ -1,5 +1,6 @@
 """ActionSampler: rollout equations, LiDAR-frame poses, reproducible noise."""
 import math
+import zlib
 from types import SimpleNamespace
 
 import numpy as np
@@ -157,6 +158,40 @@ def test_same_seed_same_noise_and_different_seed_differs():
     assert np.abs(a - base).max() < 5 * 0.3
 
 
+def test_noise_is_the_documented_generator():
+    """``SeedSequence([seed low 32 bits, seed high 32 bits, crc32(token),
+    epoch])`` normal draws, times the noise stds, added to the families;
+    seed 0 and epoch 0 by default."""
+    base = ActionSampler(test_mode=True).controls('tok')
+    big = 2**40 + 5
+    for sampler, seed in ((ActionSampler(), 0), (ActionSampler(seed=big),
+                                                 big)):
+        for epoch in (0, 3):
+            entropy = [
+                seed & 0xFFFFFFFF, seed >> 32,
+                zlib.crc32(b'tok'), epoch
+            ]
+            noise = np.random.default_rng(
+                np.random.SeedSequence(entropy)).standard_normal((12, 2))
+            np.testing.assert_array_equal(
+                sampler.controls('tok', epoch), base + noise * [0.3, 0.04])
+        np.testing.assert_array_equal(
+            sampler.controls('tok'), sampler.controls('tok', 0))
+        assert sampler.sample_generator('tok').standard_normal() == \
+            sampler.sample_generator('tok', 0).standard_normal()
+
+
+def test_defaults_are_the_documented_ones():
+    """docs/method.md, "Defaults (ours)"."""
+    s = ActionSampler()
+    assert (s.num_slots, s.num_steps, s.dt) == (12, 6, 0.5)
+    assert (s.accels, s.yaw_rates) == ((-2.0, -1.0, 0.0, 1.0), (-0.15, 0.0,
+                                                                0.15))
+    assert (s.accel_noise, s.yaw_rate_noise, s.seed) == (0.3, 0.04, 0)
+    out = s(_results())
+    assert out['action_states'].shape == (12, 6, 4)
+
+
 def _fake_worker_and_rank(monkeypatch) -> None:
     """Worker 1 of 2 with another seed, rank 1 of 2, for every caller."""
     import torch.distributed as tdist
@@ -242,10 +277,18 @@ def test_speed_and_lidar2ego_inputs():
     assert np.isfinite(out['action_centers']).all()
     with pytest.raises(KeyError, match='lidar2ego'):
         sampler(dict(token='t', ego_speed=2.0))
-    with pytest.raises(ValueError, match='lidar2ego'):
+    with pytest.raises(
+            ValueError,
+            match=r"'lidar2ego'\] must be a finite \(4, 4\) matrix, got "
+            r'shape \(3, 3\)'):
         sampler(_results(lidar2ego=np.eye(3)))
-    with pytest.raises(ValueError):
-        ActionSampler(num_steps=0)
+    nan_mount = LIDAR2EGO_90.copy()
+    nan_mount[0, 3] = np.nan
+    with pytest.raises(ValueError, match=r'finite \(4, 4\) matrix'):
+        sampler(_results(lidar2ego=nan_mount))
+    for bad in (dict(num_steps=0), dict(num_slots=0), dict(dt=0.0)):
+        with pytest.raises(ValueError, match='needs num_slots >= 1'):
+            ActionSampler(**bad)
 
 
 class _EpochDataset(torch.utils.data.Dataset):
@@ -303,6 +346,12 @@ def test_speed_rules_raise_instead_of_clamping():
         sampler(_results(speed=50.5))
     with pytest.raises(TypeError, match="'7.5'"):
         sampler(_results(speed='7.5'))
+    with pytest.raises(TypeError, match='got True'):  # a bool is no speed
+        sampler(_results(speed=True))
+    with pytest.raises(ValueError, match='-0.5 m/s is outside'):
+        sampler(_results(speed=-0.5))
+    # The fallback may be the bound itself.
+    assert ActionSampler(default_speed=50.0).default_speed == 50.0
     assert np.isfinite(sampler(_results(speed=0.0))['action_states']).all()
     with pytest.raises(ValueError, match='default_speed'):
         ActionSampler(default_speed=-1.0)
