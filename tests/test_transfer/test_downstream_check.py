@@ -192,6 +192,13 @@ def test_rows_a_vad_config_states_otherwise_or_leaves_out(tmp_path):
     del norm['mean']
     cfg.pop('img_norm_cfg', None)
     assert contract_from_mmcv1_config(cfg)['img_norm'] is None
+    # Several scales (a random pick per sample): no one input size, the
+    # rows stay unknown.
+    cfg['data']['train']['pipeline'].insert(
+        0, dict(type='RandomScaleImageMultiViewImage', scales=[0.5, 0.8]))
+    rows = contract_from_mmcv1_config(cfg)
+    assert (rows['img_scale'], rows['img_padded_size']) == (None, None)
+    del cfg['data']['train']['pipeline'][0]
     # VAD's PerceptionTransformer and BEVFormerEncoder defaults: CAN bus
     # on, 4 points per pillar.
     del transformer['use_can_bus'], transformer['encoder'][

@@ -1,6 +1,7 @@
 """projects.paver.transfer.encoder_keys: which keys are the encoder, the
 shapes from its numbers and the numbers back from the shapes, the key
 renaming, the comparison and its printed tables."""
+import dataclasses
 import re
 from collections import OrderedDict
 
@@ -228,9 +229,12 @@ def test_spec_from_a_vad_style_config():
     assert spec_from_model_cfg(cfg) == TARGETS['vad-tiny'].spec
     enc['transformerlayers'] = layer
     # Only the temporal self-attention stated: the spatial cross-attention
-    # has BEVFormer's defaults (8 heads, 8 points).
-    only_tsa = dict(layer, attn_cfgs=[dict(num_points=4)])
-    enc['transformerlayers'] = only_tsa
+    # has BEVFormer's defaults (8 heads, 8 points); no attention stated:
+    # the temporal one's too (4 points).
+    enc['transformerlayers'] = dict(layer, attn_cfgs=[dict(num_points=2)])
+    assert spec_from_model_cfg(cfg) == dataclasses.replace(
+        TARGETS['vad-tiny'].spec, tsa_points=2)
+    enc['transformerlayers'] = dict(layer, attn_cfgs=[])
     assert spec_from_model_cfg(cfg) == TARGETS['vad-tiny'].spec
     enc['transformerlayers'] = layer
     # Without feedforward_channels the FFN is twice the embedding, as in
