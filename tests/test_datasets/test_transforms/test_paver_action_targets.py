@@ -122,19 +122,35 @@ def test_default_offsets_span_the_ego_width():
             PaverActionTargets(bev_grid=GRID, lateral_offsets=bad)
     with pytest.raises(ValueError, match='num_queries >= 1'):
         PaverActionTargets(bev_grid=GRID, num_queries=0)
+    # Any width >= 0 m; 0 puts every query on the centre line.
+    assert PaverActionTargets(
+        bev_grid=GRID, num_queries=3,
+        ego_width=0.5).lateral_offsets == (-0.25, 0.0, 0.25)
+    assert PaverActionTargets(
+        bev_grid=GRID, num_queries=3,
+        ego_width=0.0).lateral_offsets == (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match='ego_width >= 0, got 3, -0.5'):
+        PaverActionTargets(bev_grid=GRID, num_queries=3, ego_width=-0.5)
     with pytest.raises(TypeError, match='bev_grid'):
         PaverActionTargets()  # no default grid
-    with pytest.raises(KeyError, match='evidence_map'):
-        t(
-            dict(
-                action_centers=np.zeros((1, 1, 2)),
-                action_headings=np.zeros((1, 1))))
-    with pytest.raises(ValueError, match='action_centers'):
-        t(
-            dict(
-                evidence_map=np.zeros((10, 10), np.uint8),
-                action_centers=np.zeros((1, 2)),
-                action_headings=np.zeros((1, ))))
+    inputs = dict(
+        evidence_map=np.zeros((10, 10), np.uint8),
+        action_centers=np.zeros((1, 1, 2)),
+        action_headings=np.zeros((1, 1)))
+    for key in inputs:
+        with pytest.raises(
+                KeyError,
+                match=rf"PaverActionTargets needs results\['{key}'\]"):
+            t({k: v for k, v in inputs.items() if k != key})
+    # (S, T, 2) centres and (S, T) headings: each part of the shape checked.
+    for centers, headings in (((1, 2), (1, )), ((1, 1, 3), (1, 1)), ((1, 1, 2),
+                                                                     (1, 2))):
+        with pytest.raises(ValueError, match=r'must be \(S, T, 2\)'):
+            t(
+                dict(
+                    inputs,
+                    action_centers=np.zeros(centers),
+                    action_headings=np.zeros(headings)))
 
 
 def _pipeline(**sampler_kw):
