@@ -61,9 +61,21 @@ def test_a_changed_row_is_named():
     pcr = [v * (1 + 1e-8) for v in tiny['point_cloud_range']]
     assert compare_contracts(dict(tiny, point_cloud_range=tuple(pcr)),
                              tiny)['mismatched'] == []
-    # A number against a text is a mismatch, not a crash.
+    # ... and inside dicts (the normalisation).
+    norm = dict(
+        tiny['img_norm'],
+        mean=[v * (1 + 1e-8) for v in tiny['img_norm']['mean']])
+    assert compare_contracts(dict(tiny, img_norm=norm),
+                             tiny)['mismatched'] == []
+    # A number against a text, a dict or number against a list: a
+    # mismatch, not a crash.
     assert compare_contracts(dict(tiny, img_scale='0.4'),
                              tiny)['mismatched'] == ['img_scale']
+    odd = dict(tiny, img_norm=list(tiny['img_norm']), num_levels=[1])
+    assert compare_contracts(odd,
+                             tiny)['mismatched'] == ['num_levels', 'img_norm']
+    assert compare_contracts(tiny,
+                             odd)['mismatched'] == ['num_levels', 'img_norm']
     unknown = dict(tiny, img_norm=None)
     assert compare_contracts(unknown, tiny) == dict(
         mismatched=[], unknown=['img_norm'])
@@ -104,6 +116,8 @@ def test_padded_size_and_norms():
     assert padded_size(1.0, 32) == (1600, 928)
     with pytest.raises(dataclasses.FrozenInstanceError):
         BGR_STD1.to_rgb = True  # shared constants
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        TARGETS['vad-tiny'].inputs.img_scale = 0.5
     # SPEC.md's numbers: the method's BGR std 1 and ImageNet RGB.
     assert BGR_STD1.to_meta() == dict(
         mean=[103.53, 116.28, 123.675], std=[1.0, 1.0, 1.0], to_rgb=False)

@@ -178,6 +178,7 @@ def test_rows_a_vad_config_states_otherwise_or_leaves_out(tmp_path):
     assert rows['img_scale'] == 1.0
     assert rows['img_padded_size'] == [1600, 928]
     assert rows['fpn_add_extra_convs'] is False
+    assert rows['fpn_in_channels'] == cfg['model']['img_neck']['in_channels']
     # NormalizeMultiviewImage without to_rgb: its default, True.
     norm, = [
         s for s in cfg['data']['train']['pipeline']
