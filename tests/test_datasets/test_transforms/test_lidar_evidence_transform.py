@@ -170,3 +170,10 @@ def test_points_of_exactly_three_columns_are_read():
     np.testing.assert_array_equal(points_to_numpy(xyz), xyz)
     with pytest.raises(ValueError, match=r'got shape \(5, 2\)'):
         points_to_numpy(xyz[:, :2])
+    # No points, of any layout: (0, 3) float32.
+    for empty in ([], np.zeros((0, 5)), torch.zeros(0, 4,
+                                                    dtype=torch.float64)):
+        out = points_to_numpy(empty)
+        assert (out.shape, out.dtype) == ((0, 3), np.float32)
+    one = points_to_numpy(np.ones((1, 3), np.float64))
+    assert (one.shape, one.dtype) == ((1, 3), np.float64)  # its own dtype
