@@ -53,14 +53,30 @@ def test_lidar_frame_agrees_with_world2lidar():
         np.linalg.inv(INFO_LIDAR_TO_RIGHT_HANDED) @ LEFT2RIGHT)
 
 
-def test_errors_name_file_and_frame(tmp_path):
+def test_errors_name_file_and_frame(tmp_path, monkeypatch):
     loader = PaverLoadB2DPoints()
     with pytest.raises(FileNotFoundError, match=r'clip/00007.*missing\.laz'):
         loader.transform(_results(tmp_path / 'missing.laz'))
     bad = tmp_path / 'bad.laz'
     bad.write_bytes(b'not a las file')
-    with pytest.raises(ValueError, match=r'clip/00007.*bad\.laz'):
+    with pytest.raises(ValueError, match=r'clip/00007.*bad\.laz') as err:
         loader.transform(_results(bad))
+    assert 'lazrs' not in str(err.value)
+    # laspy's errors without a LAZ backend get the install hint.
+    import laspy
+    for text in ('No LazBackend selected, cannot decompress data',
+                 'cannot decompress: no backend', 'LazBackend missing'):
+
+        def read(path, text=text):
+            raise laspy.errors.LaspyException(text)
+
+        monkeypatch.setattr(laspy, 'read', read)
+        with pytest.raises(
+                ValueError,
+                match=f'{text} \\(install the lazrs backend: pip install '
+                'lazrs\\)$'):
+            loader.transform(_results(bad))
+    monkeypatch.undo()
     good = tmp_path / 'good.laz'
     _write_laz(str(good), np.zeros((3, 3)))
     results = _results(good)
