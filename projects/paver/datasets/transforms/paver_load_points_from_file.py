@@ -1,4 +1,6 @@
 """mmdet3d's ``LoadPointsFromFile`` with an error that names a bad file."""
+import io
+
 import numpy as np
 from mmengine.fileio import get
 
@@ -14,7 +16,9 @@ class PaverLoadPointsFromFile(LoadPointsFromFile):
     whose size is not a multiple of ``4 * load_dim`` bytes (a remainder of
     whole floats or of a few bytes) is truncated or of another layout
     (numpy would report only "cannot reshape" or "buffer size must be a
-    multiple of element size").
+    multiple of element size"). A ``.npy`` sweep is read as the array it
+    holds (mmdet3d 1.x reads the fetched bytes of any file as raw float32,
+    so a ``.npy`` file's header would become points).
 
     Required Keys:
 
@@ -40,18 +44,20 @@ class PaverLoadPointsFromFile(LoadPointsFromFile):
             'has another layout')
 
     def _load_points(self, pts_filename: str) -> np.ndarray:
-        if not pts_filename.endswith('.npy'):
-            # The size is checked on the bytes: np.frombuffer refuses a
-            # remainder of 1-3 bytes without naming the file.
-            try:
-                pts_bytes = get(pts_filename, backend_args=self.backend_args)
-            except ConnectionError:  # mmdet3d then reads the local file
-                pass
-            else:
+        try:
+            pts_bytes = get(pts_filename, backend_args=self.backend_args)
+        except ConnectionError:  # mmdet3d then reads the local file
+            points = super()._load_points(pts_filename)
+        else:
+            if not pts_filename.endswith('.npy'):
+                # The size is checked on the bytes: np.frombuffer refuses a
+                # remainder of 1-3 bytes without naming the file.
                 if len(pts_bytes) % (4 * self.load_dim):
                     raise self._size_error(pts_filename, len(pts_bytes))
                 return np.frombuffer(pts_bytes, dtype=np.float32)
-        points = super()._load_points(pts_filename)
+            # mmdet3d reads fetched .npy bytes with np.frombuffer, its
+            # header included; np.load reads the array.
+            points = np.load(io.BytesIO(pts_bytes), allow_pickle=False)
         if points.size % self.load_dim:
             raise self._size_error(pts_filename, points.nbytes)
         return points
