@@ -105,6 +105,36 @@ def test_bad_arguments():
     assert PaverPseudoLidarFromDepth(min_depth=0.0).min_depth == 0.0
 
 
+def test_unprojection_edges_and_matrix_sizes(tmp_path):
+    """A depth of exactly max_depth is kept; a tall map (h > w) indexes its
+    rows by its height; a (4, 4) intrinsics matrix is read as its (3, 3)
+    block; stride 0 and a file without an extension are refused."""
+    depth = np.full((90, 160), np.nan, np.float32)
+    depth[10, 20] = 80.0
+    assert unproject_depth(
+        depth, K_SMALL, LIDAR2CAM, max_depth=80.0).shape == (1, 3)
+    rng = np.random.default_rng(1)
+    tall = rng.uniform(1.0, 60.0, (160, 90)).astype(np.float32)
+    pts = unproject_depth(tall, K_SMALL, LIDAR2CAM, stride=2)
+    uvz = _project(pts.astype(np.float64), K_SMALL)
+    rows, cols = np.mgrid[1:160:2, 1:90:2]
+    np.testing.assert_allclose(uvz[:, 1], rows.ravel(), atol=2e-3)
+    np.testing.assert_allclose(uvz[:, 0], cols.ravel(), atol=2e-3)
+    viewpad = np.eye(4)
+    viewpad[:3, :3] = K_SMALL
+    np.testing.assert_array_equal(
+        unproject_depth(tall, viewpad, LIDAR2CAM, stride=2), pts)
+    step = PaverPseudoLidarFromDepth()
+    np.testing.assert_array_equal(
+        step.intrinsics_for(viewpad, (900, 1600), 'x.png'), K_SMALL)
+    with pytest.raises(ValueError, match='stride must be >= 1, got 0'):
+        unproject_depth(tall, K_SMALL, LIDAR2CAM, stride=0)
+    bare = tmp_path / 'depthmap'
+    bare.write_bytes(b'')
+    with pytest.raises(ValueError, match='unsupported extension'):
+        load_depth(str(bare))
+
+
 def test_defaults_are_the_documented_ones():
     """Every 8th pixel, depths in [0.1, 80] m (the docstring's reasons),
     z depth at integer pixels, maps at nuScenes' 900 x 1600."""
