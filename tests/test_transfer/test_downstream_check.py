@@ -178,7 +178,12 @@ def test_rows_a_vad_config_states_otherwise_or_leaves_out(tmp_path):
     assert rows['img_scale'] == 1.0
     assert rows['img_padded_size'] == [1600, 928]
     assert rows['fpn_add_extra_convs'] is False
-    assert rows['fpn_in_channels'] == cfg['model']['img_neck']['in_channels']
+    # The neck's in_channels as stated (here not the ResNet stage's 2048),
+    # else the backbone's.
+    cfg['model']['img_neck']['in_channels'] = [1024]
+    assert contract_from_mmcv1_config(cfg)['fpn_in_channels'] == [1024]
+    del cfg['model']['img_neck']['in_channels']
+    assert contract_from_mmcv1_config(cfg)['fpn_in_channels'] == [2048]
     # NormalizeMultiviewImage without to_rgb: its default, True.
     norm, = [
         s for s in cfg['data']['train']['pipeline']
