@@ -50,6 +50,7 @@ def test_unproject_by_hand():
         pts, [[0.0, 11.5, -0.3], [2.0, 21.5, -0.3]], atol=1e-5)
     # Range instead of z: the off-axis pixel's ray is longer than its z.
     pts_r = unproject_depth(depth, K, LIDAR2CAM, depth_is_range=True)
+    np.testing.assert_allclose(pts_r[0], [0.0, 11.5, -0.3], atol=1e-5)
     np.testing.assert_allclose(
         pts_r[1],
         [20 * 0.1 / np.hypot(1, 0.1), 1.5 + 20 / np.hypot(1, 0.1), -0.3],
@@ -113,6 +114,13 @@ def test_unprojection_edges_and_matrix_sizes(tmp_path):
     depth[10, 20] = 80.0
     assert unproject_depth(
         depth, K_SMALL, LIDAR2CAM, max_depth=80.0).shape == (1, 3)
+    # An integer map in metres: 1 is a depth of 1 m, only 0 is none.
+    metres = np.zeros((90, 160), np.uint8)
+    metres[45, 80] = 1
+    np.testing.assert_allclose(
+        unproject_depth(metres, K_SMALL, LIDAR2CAM, depth_scale=1.0),
+        [[0.0, 2.5, -0.3]],
+        atol=1e-6)
     rng = np.random.default_rng(1)
     tall = rng.uniform(1.0, 60.0, (160, 90)).astype(np.float32)
     pts = unproject_depth(tall, K_SMALL, LIDAR2CAM, stride=2)
