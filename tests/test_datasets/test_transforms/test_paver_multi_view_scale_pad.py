@@ -71,7 +71,20 @@ def test_mismatched_calibration_is_refused():
         PaverMultiViewScalePad().transform(results)
 
 
-def test_bad_arguments_and_repr():
+def test_bad_arguments_defaults_and_repr():
     with pytest.raises(ValueError, match='scale'):
         PaverMultiViewScalePad(scale=0)
-    assert 'scale=0.4' in repr(PaverMultiViewScalePad())
+    with pytest.raises(ValueError, match='size_divisor must be >= 1, got 0'):
+        PaverMultiViewScalePad(size_divisor=0)
+    # Divisor 1 pads nothing: 0.5 x 45 x 81 is 23 x 41 (rounded half up).
+    out = PaverMultiViewScalePad(
+        scale=0.5, size_divisor=1).transform(_results(1, (45, 81)))
+    assert out['img'][0].shape == (23, 41, 3)
+    # The defaults are VAD-Tiny's (0.4, padded to 32 with zeros), as
+    # test_vad_sizes checks them given.
+    default = PaverMultiViewScalePad().transform(_results())
+    assert default['img'][0].shape == (384, 640, 3)
+    assert default['img'][0][360:].max() == 0
+    assert repr(PaverMultiViewScalePad()) == (
+        "PaverMultiViewScalePad(scale=0.4, size_divisor=32, pad_val=0.0, "
+        "interpolation='bilinear')")
