@@ -240,6 +240,30 @@ def test_slope_limited_envelope_hand_computed():
     np.testing.assert_allclose(g, [[1.5, 1.5]])
 
 
+def test_lowest_return_ground_cells_edges_and_diagonals():
+    """Cells of side 0.5 m (rows by y); returns on the far edges or just
+    below the lower one are outside; an unusable return skips only
+    itself; the backward pass reaches a cell diagonally from lower left."""
+
+    def ground(xs, ys, zs, usable=None, rows=2, cols=1):
+        usable = np.ones(len(xs), bool) if usable is None else usable
+        return lowest_return_ground(
+            np.array(xs, float), np.array(ys, float), np.array(zs, float),
+            np.array(usable), 0.0, 0.0, 0.5, rows, cols, 10.0)
+
+    # y 0.6 m is row 1; one row away the ground may rise 10 x 0.5 m.
+    np.testing.assert_allclose(ground([0.2], [0.6], [1.0]), [[6.0], [1.0]])
+    for x, y in ((0.5, 0.2), (0.2, 1.0), (0.2, -0.1)):
+        assert np.isinf(ground([x], [y], [1.0])).all(), (x, y)
+    np.testing.assert_allclose(
+        ground([9.0, 0.2], [9.0, 0.6], [-5.0, 1.0], [False, True]),
+        [[6.0], [1.0]])
+    low = np.full((2, 2), np.inf)
+    low[1, 0] = 0.0
+    g = slope_limited_envelope(low, 1.0, 1.0)
+    np.testing.assert_allclose(g, [[1.0, math.sqrt(2)], [0.0, 1.0]])
+
+
 def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
     # Road rising 4 % forward plus a 1 m tall box at y = 10.
     rng = np.random.default_rng(0)
