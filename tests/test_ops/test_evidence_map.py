@@ -264,6 +264,24 @@ def test_lowest_return_ground_cells_edges_and_diagonals():
     np.testing.assert_allclose(g, [[1.0, math.sqrt(2)], [0.0, 1.0]])
 
 
+def test_a_return_at_max_height_casts_and_far_returns_read_the_border():
+    """A return exactly ``max_height`` above its ground is kept (an
+    obstacle); one far below the ground grid reads the grid's first row."""
+    from projects.paver.ops import evidence_map as em
+    grid = _grid((60, 30))
+    rules = ReturnRules()
+    xs, ys = np.meshgrid(np.arange(4.5, 8.0), np.arange(4.5, 8.0))
+    flat = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, -2.0)], 1)
+    top = [[6.5, 6.5, -2.0 + rules.max_height]]  # 2.0 m above, exactly
+    _, _, codes, _ = classify_returns(np.concatenate([flat, top]), grid)
+    assert codes[-1] == RETURN_OBSTACLE
+    far = np.array([[5.2, -30.0 - rules.ground_margin - 7.0, -2.0]])
+    _, gk, _ = em._usable_returns(
+        *em._kernel_inputs(far, grid, (0.0, 0.0), rules))
+    fc = (5.2 + 15.0 + rules.ground_margin) / rules.ground_cell
+    assert gk.tolist() == [int(fc)]  # row 0, its own column
+
+
 def test_sloped_ground_is_not_an_obstacle_but_a_box_is():
     # Road rising 4 % forward plus a 1 m tall box at y = 10.
     rng = np.random.default_rng(0)

@@ -60,6 +60,20 @@ def test_unreadable_image_names_file(tmp_path):
         PaverLoadMultiViewImageFromFiles(num_views=2).transform(
             _results(paths))
     assert paths[0] in str(err.value) and 'CAM_FRONT' in str(err.value)
+    # A JPEG whose end-of-image marker starts exactly 64 bytes before the
+    # end, or one of 20 bytes (all of it its tail), is not truncated, only
+    # unreadable.
+    for body, end in ((bytes(100), b'\xff\xd9' + bytes(62)), (bytes(16),
+                                                              b'\xff\xd9')):
+        data = b'\xff\xd8' + body + end
+        paths = _write_images(tmp_path)
+        with open(paths[1], 'wb') as f:
+            f.write(data)
+        with pytest.raises(ValueError) as err:
+            PaverLoadMultiViewImageFromFiles(num_views=2).transform(
+                _results(paths))
+        assert str(
+            err.value).endswith(f'not a readable image ({len(data)} bytes)')
 
 
 def test_byte_check_reads_the_same_ends_from_any_backend(tmp_path):
@@ -71,3 +85,7 @@ def test_byte_check_reads_the_same_ends_from_any_backend(tmp_path):
     backend = PaverLoadMultiViewImageFromFiles(
         to_float32=True, backend_args=dict(backend='local'))._ends(str(path))
     assert local == backend == (bytes([0, 1]), bytes(range(136, 200)), 200)
+    # A file shorter than 64 bytes: its whole self is the tail.
+    path.write_bytes(bytes(range(50)))
+    reader = PaverLoadMultiViewImageFromFiles(to_float32=True)
+    assert reader._ends(str(path)) == (bytes([0, 1]), bytes(range(50)), 50)
