@@ -107,9 +107,10 @@ def test_bad_arguments():
 
 
 def test_unprojection_edges_and_matrix_sizes(tmp_path):
-    """A depth of exactly max_depth (80 m by default) is kept; a tall map (h > w) indexes its
-    rows by its height; a (4, 4) intrinsics matrix is read as its (3, 3)
-    block; stride 0 and a file without an extension are refused."""
+    """A depth of exactly max_depth (80 m by default) is kept; a tall map
+    (h > w) indexes its rows by its height; a (4, 4) intrinsics matrix is
+    read as its (3, 3) block; stride 0 and a file without an extension are
+    refused."""
     depth = np.full((90, 160), np.nan, np.float32)
     depth[10, 20] = 80.0
     assert unproject_depth(depth, K_SMALL, LIDAR2CAM).shape == (1, 3)
