@@ -51,19 +51,25 @@ def test_values_become_floats_and_build_accepts_configs():
     assert ReturnRules.build(
         dict(obstacle_height=0.25)).obstacle_height == 0.25
     assert 'obstacle_height=0.3' in repr(ReturnRules())
+    # A box longer in x than in y is a box.
+    assert ReturnRules(self_box=(-1, -1, 3, 2)).self_box == (-1.0, -1.0, 3.0,
+                                                             2.0)
 
 
-@pytest.mark.parametrize('kwargs,match', [
-    (dict(min_range=-1.0), 'min_range'),
-    (dict(self_box=(0.0, 0.0, 1.0)), 'self_box'),
-    (dict(self_box=(1.0, 0.0, -1.0, 1.0)), 'self_box'),
-    (dict(obstacle_height=2.5), 'max_height'),
-    (dict(ground_cell=0.0), 'ground_cell'),
-    (dict(ground_max_slope=-0.01), 'ground_max_slope'),
-    (dict(ground_margin=-1.0), 'ground_margin'),
-    (dict(max_height=float('nan')), 'max_height'),
-    (dict(min_range='far'), 'min_range'),
-])
+@pytest.mark.parametrize(
+    'kwargs,match',
+    [
+        (dict(min_range=-1.0), 'min_range'),
+        (dict(self_box=(0.0, 0.0, 1.0)), 'self_box'),
+        (dict(self_box=(1.0, 0.0, -1.0, 1.0)), 'self_box'),
+        (dict(self_box=(-1.0, 3.0, 1.0, 2.0)), 'self_box'),  # y_min > y_max
+        (dict(obstacle_height=2.5), 'max_height'),
+        (dict(ground_cell=0.0), 'ground_cell'),
+        (dict(ground_max_slope=-0.01), 'ground_max_slope'),
+        (dict(ground_margin=-1.0), 'ground_margin'),
+        (dict(max_height=float('nan')), 'max_height'),
+        (dict(min_range='far'), 'min_range'),
+    ])
 def test_bad_rules_name_the_field(kwargs, match):
     with pytest.raises(ValueError, match=match):
         ReturnRules(**kwargs)

@@ -97,6 +97,14 @@ def test_errors_name_the_sample_and_the_file(tmp_path):
     np.savez(missing, semantics=np.zeros(OCC3D_SHAPE, np.uint8))
     with pytest.raises(KeyError, match=r"no \['mask_lidar', 'mask_camera'\]"):
         step.transform(_results())
+    # A label file is read without running code: pickled objects refused.
+    np.savez(
+        missing,
+        semantics=np.array([dict(a=1)], dtype=object),
+        mask_lidar=np.zeros(OCC3D_SHAPE, bool),
+        mask_camera=np.zeros(OCC3D_SHAPE, bool))
+    with pytest.raises(ValueError, match='allow_pickle=False'):
+        step.transform(_results())
 
 
 def test_the_occ3d_config_pipeline_on_the_demo(demo_scene, tmp_path):

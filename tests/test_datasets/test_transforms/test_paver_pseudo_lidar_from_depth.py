@@ -98,8 +98,9 @@ def test_bad_arguments():
         unproject_depth(np.zeros((2, 3)), K, np.eye(3))
     with pytest.raises(ValueError, match='stride'):
         PaverPseudoLidarFromDepth(stride=0)
-    with pytest.raises(ValueError, match='min_depth'):
-        PaverPseudoLidarFromDepth(min_depth=5.0, max_depth=1.0)
+    for high in (1.0, 5.0):  # an empty range too
+        with pytest.raises(ValueError, match='min_depth'):
+            PaverPseudoLidarFromDepth(min_depth=5.0, max_depth=high)
     with pytest.raises(ValueError, match='min_depth'):
         PaverPseudoLidarFromDepth(min_depth=-0.1)
     # 0 is a valid minimum (a float 0.0 is then a depth, see below).
@@ -113,6 +114,7 @@ def test_unprojection_edges_and_matrix_sizes(tmp_path):
     refused."""
     depth = np.full((90, 160), np.nan, np.float32)
     depth[10, 20] = 80.0
+    depth[11, 20] = 80.5
     assert unproject_depth(depth, K_SMALL, LIDAR2CAM).shape == (1, 3)
     assert unproject_depth(
         depth, K_SMALL, LIDAR2CAM, max_depth=79.9).shape == (0, 3)
