@@ -2,6 +2,7 @@
 entries, the corridor mask, and the whole target step on the real frame."""
 import glob
 import os.path as osp
+import warnings
 
 import numpy as np
 import pytest
@@ -100,7 +101,10 @@ def test_query_on_the_range_border_and_dropped_queries():
 
 
 def test_all_queries_out_of_range_is_invalid_and_finite():
-    out = _run([[[-5.0, -5.0], [50.0, 3.0], [np.nan, 1.0]]], [[0.0, 0.0, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # no 0 / 0 on the way
+        out = _run([[[-5.0, -5.0], [50.0, 3.0], [np.nan, 1.0]]],
+                   [[0.0, 0.0, 0.0]])
     assert not out['target_valid'].any()
     assert np.isfinite(out['risk_target']).all()
     assert np.isfinite(out['unknown_target']).all()

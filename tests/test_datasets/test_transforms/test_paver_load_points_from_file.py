@@ -58,6 +58,11 @@ def test_npy_sweeps_are_checked_too(tmp_path):
     np.save(cut, np.zeros(53, np.float32))
     with pytest.raises(ValueError, match=r'cut.npy: 212 bytes is not a whole'):
         loader.transform(_results(cut))
+    # Read without running code: an array of pickled objects is refused.
+    objects = tmp_path / 'objects.npy'
+    np.save(objects, np.array([dict(x=1)] * 5, dtype=object))
+    with pytest.raises(ValueError, match='allow_pickle=False'):
+        loader.transform(_results(objects))
 
 
 def test_the_sample_is_named_once_and_only_when_known(tmp_path):
