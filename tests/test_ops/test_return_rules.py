@@ -46,6 +46,7 @@ def test_values_become_floats_and_build_accepts_configs():
     assert type(rules.min_range) is float and rules.self_box == (-1.0, -2.0,
                                                                  1.0, 3.0)
     assert all(type(b) is float for b in rules.self_box)
+    assert type(rules.ground_cell) is float  # fields after the box too
     assert ReturnRules.build(None) == ReturnRules()
     assert ReturnRules.build(rules) is rules
     assert ReturnRules.build(
@@ -69,6 +70,8 @@ def test_values_become_floats_and_build_accepts_configs():
         (dict(ground_margin=-1.0), 'ground_margin'),
         (dict(max_height=float('nan')), 'max_height'),
         (dict(min_range='far'), 'min_range'),
+        (dict(ground_margin='wide'),
+         'ground_margin'),  # a field after self_box
     ])
 def test_bad_rules_name_the_field(kwargs, match):
     with pytest.raises(ValueError, match=match):
