@@ -73,13 +73,12 @@ def _runner_ckpt(path, state_dict, epoch):
     return str(path)
 
 
-def _export(path, state_dict):
+def _export(path, state_dict, target='vad-tiny'):
     enc = OrderedDict(
         (k, v) for k, v in state_dict.items() if not k.startswith('paver_'))
     torch.save(
-        dict(
-            state_dict=enc, meta=dict(format=EXPORT_FORMAT,
-                                      target='vad-tiny')), path)
+        dict(state_dict=enc, meta=dict(format=EXPORT_FORMAT, target=target)),
+        path)
     return str(path)
 
 
@@ -388,11 +387,8 @@ def test_a_chain_without_a_group_and_mask_token_at_first(tmp_path):
 
 
 def test_an_export_of_an_unknown_target_keeps_its_names(tmp_path):
-    path = _export(tmp_path / 'e.pth', _perturbed())
-    ckpt = torch.load(path)
-    ckpt['meta']['target'] = 'a-later-model'
-    torch.save(ckpt, path)
-    entry = read_chain_entry(path)
+    entry = read_chain_entry(
+        _export(tmp_path / 'e.pth', _perturbed(), target='a-later-model'))
     assert entry.kind == 'export' and len(entry.params) == 10
 
 
