@@ -135,8 +135,7 @@ def test_meta_values_are_copied_only_when_built_in():
 
 
 def test_contract_rows_a_partial_config_leaves_out_come_from_the_spec():
-    from projects.paver.transfer.export import (_pretraining_contract,
-                                                format_contract_check)
+    from projects.paver.transfer.export import _pretraining_contract
     spec = TARGETS['vad-tiny'].spec
     rows = _pretraining_contract({}, {}, spec)
     assert (rows['bev_h'], rows['num_levels']) == (100, 1)
@@ -144,11 +143,15 @@ def test_contract_rows_a_partial_config_leaves_out_come_from_the_spec():
     # An export's own contract is taken as it is.
     own = dict(bev_h=7)
     assert _pretraining_contract(dict(contract=own), {}, spec) == own
-    # An unparsable config text is no config.
-    from projects.paver.transfer.export import _source_config
+
+
+def test_an_unparsable_config_or_unknown_target_reads_as_unknown():
+    """An unparsable config text is no config; a contract check of a
+    target this version does not know prints no lines."""
+    from projects.paver.transfer.export import (_source_config,
+                                                format_contract_check)
     assert _source_config(dict(cfg='model = dict(')) is None
     assert _source_config(dict(cfg='a = 1'))['a'] == 1
-    # A contract check of a target this version does not know: no lines.
     assert format_contract_check(
         dict(
             contract_check=dict(mismatched=['bev_h']),
