@@ -69,7 +69,6 @@ def main() -> None:
     counts: Dict[str, collections.Counter] = collections.defaultdict(
         collections.Counter)
     survivors: List[str] = []
-    pending = 0
     done, waiting = _read(args.sessions)
     for item, result in done:
         mutation = item.mutations[0]
@@ -101,7 +100,6 @@ def main() -> None:
                     f'{result.diff}\n')
     for item in waiting:
         counts[str(item.mutations[0].module_path)]['pending'] += 1
-        pending += 1
     cols = ('run', 'killed', 'timed out', 'survived', 'equivalent',
             'incompetent', 'pending', 'not sampled')
     print(f"{'file':44s} " + ' '.join(f'{c:>10s}'
@@ -111,8 +109,8 @@ def main() -> None:
         total.update(counts[path])
         _row(path, counts[path], cols)
     _row('all', total, cols)
-    if pending:
-        print(f'{pending} mutants not run yet (session unfinished)')
+    if waiting:
+        print(f'{len(waiting)} mutants not run yet (session unfinished)')
     if args.survivors:
         with open(args.survivors, 'w', encoding='utf-8') as f:
             f.write('\n'.join(survivors))
